@@ -1,0 +1,152 @@
+"""Multi-DoF joints as chains of single-DoF joints (SDF, URDF) and back.
+
+A Model joint with n DoFs becomes n single-DoF joints through n-1 small dummy
+links that sit at the joint frame; readers fold such chains back. A chain can be
+folded when every hinge axis passes through the final joint's origin (slides may
+sit anywhere): then the chain moves the child exactly like the DoFs applied in
+order in the child's joint frame (product of exponentials, re-expressed there).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from .model import WORLD, Collision, Dof, Inertial, Joint, Link, ModelError, Visual
+from .transforms import Pose
+
+DUMMY_MASS_FRACTION = 1e-6
+"""Dummy link mass as a fraction of the child's: small enough not to change the
+dynamics, non-zero so that no engine meets a singular link."""
+
+
+@dataclass
+class FlatLink:
+    name: str
+    pose: Pose
+    inertial: Inertial | None
+    visuals: list[Visual] = field(default_factory=list)
+    collisions: list[Collision] = field(default_factory=list)
+    dummy: bool = False
+
+
+@dataclass
+class FlatJoint:
+    """A single-DoF (or fixed, `dof` None) joint; `pose` relative to the child link."""
+
+    name: str
+    parent: str
+    child: str
+    pose: Pose
+    dof: Dof | None
+
+
+def _dummy_inertial(child: Link) -> Inertial:
+    if child.inertial is None or child.inertial.mass <= 0:
+        return Inertial(1e-12, (0.0, 0.0, 0.0), (1e-18, 1e-18, 1e-18, 0.0, 0.0, 0.0))
+    m = child.inertial.mass * DUMMY_MASS_FRACTION
+    i = max(float(np.linalg.eigvalsh(child.inertial.tensor).min()), 1e-30) * DUMMY_MASS_FRACTION
+    return Inertial(m, (0.0, 0.0, 0.0), (i, i, i, 0.0, 0.0, 0.0))
+
+
+def expand(links: list[Link], joints: list[Joint]) -> tuple[list[FlatLink], list[FlatJoint]]:
+    """Flatten multi-DoF joints into chains; names of dummies avoid every link name."""
+    by_name = {lk.name: lk for lk in links}
+    taken = set(by_name) | {WORLD}
+    flat_links = [FlatLink(lk.name, lk.pose, lk.inertial, list(lk.visuals), list(lk.collisions)) for lk in links]
+    flat_joints: list[FlatJoint] = []
+    for j in joints:
+        if len(j.dofs) <= 1:
+            name = j.dofs[0].name if j.dofs else j.name
+            flat_joints.append(FlatJoint(name, j.parent, j.child, j.pose, j.dofs[0] if j.dofs else None))
+            continue
+        child = by_name[j.child]
+        frame = child.pose @ j.pose
+        parent = j.parent
+        for dof in j.dofs[:-1]:
+            dname = f"{j.child}__{dof.name}"
+            while dname in taken:
+                dname += "_"
+            taken.add(dname)
+            flat_links.append(FlatLink(dname, frame, _dummy_inertial(child), dummy=True))
+            flat_joints.append(FlatJoint(dof.name, parent, dname, Pose(), dof))
+            parent = dname
+        flat_joints.append(FlatJoint(j.dofs[-1].name, parent, j.child, j.pose, j.dofs[-1]))
+    return flat_links, flat_joints
+
+
+def looks_like_dummy(link: FlatLink, incoming: list[FlatJoint], outgoing: list[FlatJoint]) -> bool:
+    """For files that scan2sim did not write: a massless, shapeless link between
+    exactly two single-DoF joints (NeuroMechFly's chains are built like this)."""
+    massless = link.inertial is None or link.inertial.mass <= 0
+    return (massless and not link.visuals and not link.collisions
+            and len(incoming) == 1 and len(outgoing) == 1
+            and incoming[0].dof is not None and outgoing[0].dof is not None)
+
+
+def fold(flat_links: list[FlatLink], flat_joints: list[FlatJoint], groups: dict[str, list[str]] | None = None,
+         tolerance: float = 1e-9, source: str | None = None) -> tuple[list[Link], list[Joint]]:
+    """Fold chains through dummy links (`FlatLink.dummy`) back into multi-DoF joints.
+
+    `groups` maps a joint name to its DoF names, for joints whose name is not the
+    name of their last DoF. A chain whose hinges do not meet at one point cannot be
+    one joint: with links marked dummy by the writer that is an error, otherwise the
+    links are kept as they are."""
+    links = {lk.name: lk for lk in flat_links}
+    by_child = {j.child: j for j in flat_joints}
+    dof_to_group = {tuple(v): k for k, v in (groups or {}).items()}
+    scale = max([float(np.linalg.norm(lk.pose.xyz)) for lk in flat_links] + [1e-300])
+
+    def frame(j: FlatJoint) -> Pose:
+        return links[j.child].pose @ j.pose
+
+    out_joints: list[Joint] = []
+    for j in flat_joints:
+        if j.child in links and links[j.child].dummy:
+            continue
+        chain = [j]
+        while chain[0].parent in links and links[chain[0].parent].dummy:
+            up = by_child.get(chain[0].parent)
+            if up is None:
+                raise ModelError([("", f"dummy link {chain[0].parent!r} has no parent joint")], source)
+            chain.insert(0, up)
+        if len(chain) == 1:
+            dofs = [j.dof] if j.dof is not None else []
+            name = dof_to_group.get(tuple(d.name for d in dofs), j.name)
+            out_joints.append(Joint(name, j.parent, j.child, dofs, j.pose))
+            continue
+        final = frame(chain[-1])
+        r_final_t = final.rotation.T
+        dofs = []
+        for cj in chain:
+            if cj.dof is None:
+                raise ModelError([("", f"fixed joint {cj.name!r} inside a chain of DoFs")], source)
+            f = frame(cj)
+            u = f.rotation @ np.asarray(cj.dof.axis, dtype=float)
+            if cj.dof.type == "hinge":
+                offset = np.asarray(f.xyz) - np.asarray(final.xyz)
+                miss = np.linalg.norm(np.cross(offset, u / np.linalg.norm(u)))
+                if miss > tolerance * scale:
+                    raise ModelError([("", f"joint {cj.name!r} is in a chain through dummy links, but its axis "
+                                           f"misses the chain's rotation centre by {miss:.3g}; it cannot be one joint")],
+                                     source)
+            b = r_final_t @ u
+            dofs.append(replace(cj.dof, axis=tuple(float(v) for v in b)))
+        name = dof_to_group.get(tuple(d.name for d in dofs), chain[-1].name)
+        out_joints.append(Joint(name, chain[0].parent, j.child, dofs, chain[-1].pose))
+    out_links = [Link(lk.name, lk.pose, lk.inertial, lk.visuals, lk.collisions)
+                 for lk in flat_links if not lk.dummy]
+    return out_links, out_joints
+
+
+def mark_dummies(flat_links: list[FlatLink], flat_joints: list[FlatJoint], names: set[str] | None) -> None:
+    """Mark dummy links: the ones a scan2sim writer listed, or else by their look."""
+    if names is not None:
+        for lk in flat_links:
+            lk.dummy = lk.name in names
+        return
+    for lk in flat_links:
+        inc = [j for j in flat_joints if j.child == lk.name]
+        out = [j for j in flat_joints if j.parent == lk.name]
+        lk.dummy = looks_like_dummy(lk, inc, out)

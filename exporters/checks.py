@@ -1,0 +1,180 @@
+"""Model checks: what `scan2sim validate` reports. Each problem comes with a path
+into the model (`links[3].inertial.mass`) so the user can find it."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .model import WORLD, Box, Capsule, Cylinder, Mesh, Model, ModelError, Sphere
+
+Problem = tuple[str, str]
+
+
+def inertial_problems(where: str, inertial) -> list[Problem]:
+    out = []
+    if not (math.isfinite(inertial.mass) and inertial.mass > 0):
+        out.append((f"{where}.mass", f"must be > 0 (is {inertial.mass})"))
+    if not all(math.isfinite(v) for v in (*inertial.com, *inertial.inertia)):
+        out.append((f"{where}", "centre of mass and inertia must be finite numbers"))
+        return out
+    t = inertial.tensor
+    eig = np.linalg.eigvalsh(t)
+    scale = max(abs(eig).max(), 1e-300)
+    if eig.min() <= 1e-12 * scale:
+        out.append((f"{where}.inertia", f"must be positive definite (principal moments {eig.tolist()})"))
+    else:
+        a, b, c = sorted(eig)
+        if a + b < c * (1 - 1e-9):
+            out.append((f"{where}.inertia", "principal moments violate the triangle inequality "
+                                            f"({a:.6g} + {b:.6g} < {c:.6g}): no rigid body has them"))
+    return out
+
+
+def _geometry_problems(where: str, g, check_files: bool) -> list[Problem]:
+    out = []
+    if isinstance(g, Mesh):
+        if not all(math.isfinite(s) and s != 0 for s in g.scale):
+            out.append((f"{where}.scale", f"must be finite and non-zero (is {list(g.scale)})"))
+        if check_files and not Path(g.path).is_file():
+            out.append((f"{where}.path", f"mesh file {g.path} does not exist"))
+    elif isinstance(g, Box):
+        if not all(s > 0 for s in g.size):
+            out.append((f"{where}.size", f"must be > 0 (is {list(g.size)})"))
+    elif isinstance(g, Sphere):
+        if not g.radius > 0:
+            out.append((f"{where}.radius", f"must be > 0 (is {g.radius})"))
+    elif isinstance(g, (Cylinder, Capsule)):
+        if not g.radius > 0:
+            out.append((f"{where}.radius", f"must be > 0 (is {g.radius})"))
+        if not g.length >= 0:
+            out.append((f"{where}.length", f"must be >= 0 (is {g.length})"))
+    return out
+
+
+def _tree_problems(model: Model) -> list[Problem]:
+    out = []
+    names = {lk.name for lk in model.links}
+    parent_of: dict[str, str] = {}
+    world_joints = []
+    for i, j in enumerate(model.joints):
+        where = f"joints[{i}]"
+        if j.parent != WORLD and j.parent not in names:
+            out.append((f"{where}.parent", f"joint {j.name!r} names parent link {j.parent!r}, which does not exist"))
+        if j.child not in names:
+            out.append((f"{where}.child", f"joint {j.name!r} names child link {j.child!r}, which does not exist"))
+        if j.child == j.parent:
+            out.append((where, f"joint {j.name!r} connects link {j.child!r} to itself"))
+        if j.child in parent_of:
+            out.append((f"{where}.child", f"link {j.child!r} is the child of two joints "
+                                          f"({parent_of[j.child]!r} and {j.name!r}); a kinematic tree allows one"))
+        parent_of.setdefault(j.child, j.name)
+        if j.parent == WORLD:
+            world_joints.append(j.name)
+    if len(world_joints) > 1:
+        out.append(("joints", f"{len(world_joints)} joints attach to the world ({', '.join(world_joints)}); at most one may"))
+    if out:
+        return out
+    # Follow parents from each link: a cycle returns to where it started.
+    parent = {j.child: j.parent for j in model.joints}
+    for lk in model.links:
+        seen, cur = [lk.name], lk.name
+        while cur in parent and parent[cur] != WORLD:
+            cur = parent[cur]
+            if cur in seen:
+                cycle = seen[seen.index(cur):] + [cur]
+                return [("joints", "the joints form a cycle: " + " -> ".join(reversed(cycle)))]
+            seen.append(cur)
+    roots = [lk.name for lk in model.links if lk.name not in parent]
+    if len(roots) != 1:
+        out.append(("links", f"the links form {len(roots)} separate trees (roots: {', '.join(roots)}); "
+                             "connect them with joints so there is exactly one root"))
+    return out
+
+
+def _unique(kind: str, items, where: str) -> list[Problem]:
+    seen, out = {}, []
+    for i, name in enumerate(items):
+        if not name:
+            out.append((f"{where}[{i}].name", f"{kind} name must not be empty"))
+        elif name in seen:
+            out.append((f"{where}[{i}].name", f"{kind} name {name!r} is used twice (also {where}[{seen[name]}])"))
+        else:
+            seen[name] = i
+    return out
+
+
+def model_problems(model: Model, check_files: bool = True) -> list[Problem]:
+    out: list[Problem] = []
+    out += _unique("link", [lk.name for lk in model.links], "links")
+    if any(lk.name == WORLD for lk in model.links):
+        out.append(("links", f"{WORLD!r} is reserved for the world frame; rename the link"))
+    out += _unique("joint", [j.name for j in model.joints], "joints")
+    seen_dof: set[str] = set()
+    for i, j in enumerate(model.joints):
+        for k, d in enumerate(j.dofs):
+            where = f"joints[{i}].dofs[{k}]"
+            if not d.name:
+                out.append((f"{where}.name", "DoF name must not be empty"))
+            elif d.name in seen_dof:
+                out.append((f"{where}.name", f"DoF name {d.name!r} is used twice"))
+            seen_dof.add(d.name)
+            if d.type not in ("hinge", "slide"):
+                out.append((f"{where}.type", f"must be 'hinge' or 'slide' (is {d.type!r})"))
+            n = float(np.linalg.norm(d.axis)) if all(math.isfinite(a) for a in d.axis) else float("nan")
+            if not (n > 1e-12):
+                out.append((f"{where}.axis", f"must be a non-zero finite vector (is {list(d.axis)})"))
+            if (d.lower is None) != (d.upper is None):
+                out.append((where, "give both limits or neither"))
+            elif d.limited:
+                if not (math.isfinite(d.lower) and math.isfinite(d.upper)):
+                    out.append((where, "limits must be finite (leave both out for an unlimited DoF)"))
+                elif d.lower > d.upper:
+                    out.append((f"{where}.lower", f"lower limit {d.lower} is above upper limit {d.upper} "
+                                                  f"for DoF {d.name!r}; swap them"))
+            for attr in ("effort", "velocity"):
+                v = getattr(d, attr)
+                if v is not None and not v >= 0:
+                    out.append((f"{where}.{attr}", f"must be >= 0 (is {v})"))
+            for attr in ("damping", "stiffness", "armature", "friction"):
+                v = getattr(d, attr)
+                if not (math.isfinite(v) and v >= 0):
+                    out.append((f"{where}.{attr}", f"must be >= 0 (is {v})"))
+    for i, lk in enumerate(model.links):
+        where = f"links[{i}]"
+        if lk.inertial is None:
+            out.append((f"{where}.inertial", f"link {lk.name!r} has no inertial; give it a mass and inertia"))
+        else:
+            out += inertial_problems(f"{where}.inertial", lk.inertial)
+        for kind, items in (("visuals", lk.visuals), ("collisions", lk.collisions)):
+            for k, g in enumerate(items):
+                out += _geometry_problems(f"{where}.{kind}[{k}].geometry", g.geometry, check_files)
+            out += _unique(kind[:-1], [g.name for g in items], f"{where}.{kind}")
+    out += _tree_problems(model)
+    link_names = {lk.name for lk in model.links}
+    for i, m in enumerate(model.muscles):
+        where = f"muscles[{i}]"
+        if len(m.points) < 2:
+            out.append((f"{where}.points", f"muscle {m.name!r} needs at least two attachment points"))
+        for k, p in enumerate(m.points):
+            if p.link not in link_names:
+                out.append((f"{where}.points[{k}].link", f"names link {p.link!r}, which does not exist"))
+        for attr in ("max_isometric_force", "optimal_fiber_length", "max_contraction_velocity"):
+            if not getattr(m, attr) > 0:
+                out.append((f"{where}.{attr}", f"must be > 0 (is {getattr(m, attr)})"))
+        if not m.tendon_slack_length >= 0:
+            out.append((f"{where}.tendon_slack_length", f"must be >= 0 (is {m.tendon_slack_length})"))
+        if not 0 <= m.pennation_angle < math.pi / 2:
+            out.append((f"{where}.pennation_angle", f"must be in [0, pi/2) (is {m.pennation_angle})"))
+    out += _unique("muscle", [m.name for m in model.muscles], "muscles")
+    return out
+
+
+def check_model(model: Model, source: str | None = None, check_files: bool = True) -> Model:
+    """Raise ModelError listing every problem; return the model if there are none."""
+    problems = model_problems(model, check_files=check_files)
+    if problems:
+        raise ModelError(problems, source=source)
+    return model

@@ -1,0 +1,88 @@
+"""Writing outputs all or nothing, copying meshes next to a model, and resolving
+mesh URIs (relative, model://, package://, file://) inside a model directory."""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+from .model import Mesh, Model, ModelError, resolve_inside
+
+
+@contextlib.contextmanager
+def staged_output(out_file: Path):
+    """A temporary folder beside `out_file`'s folder. Write the main file and its
+    meshes into it; on success they move into place, on error nothing is left."""
+    out_file = Path(out_file)
+    out_file.parent.mkdir(parents=True, exist_ok=True)
+    stage = Path(tempfile.mkdtemp(prefix=f".{out_file.name}.", dir=out_file.parent))
+    try:
+        yield stage
+        for item in sorted(stage.rglob("*")):
+            if item.is_file():
+                target = out_file.parent / item.relative_to(stage)
+                target.parent.mkdir(parents=True, exist_ok=True)
+                os.replace(item, target)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+
+
+def copy_meshes(model: Model, stage: Path, subdir: str = "meshes") -> dict[str, str]:
+    """Copy every mesh file into `stage/subdir`; return absolute source -> relative URI.
+    Files of the same name but different content get distinct names."""
+    mapping: dict[str, str] = {}
+    used: dict[str, str] = {}
+    for src in model.mesh_paths():
+        p = Path(src)
+        if not p.is_file():
+            raise ModelError(f"mesh file {src} does not exist; fix the path or regenerate the mesh")
+        name = p.name
+        if name in used and used[name] != src:
+            digest = hashlib.sha1(src.encode()).hexdigest()[:8]
+            name = f"{p.stem}_{digest}{p.suffix}"
+        used[name] = src
+        rel = f"{subdir}/{name}"
+        dest = stage / rel
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(p, dest)
+        mapping[src] = rel
+    return mapping
+
+
+def resolve_mesh_uri(uri: str, model_dir: Path, allow_outside: bool, where: str) -> str:
+    """Absolute path for a mesh URI in a file read from `model_dir`.
+
+    model://NAME/rest and package://NAME/rest are looked up as `rest` under the
+    model directory and as NAME/rest under it and its parents, the usual layouts of
+    a Gazebo model folder or a ROS package."""
+    uri = uri.strip()
+    if uri.startswith("file://"):
+        return str(resolve_inside(model_dir, uri[len("file://"):], allow_outside, where))
+    for scheme in ("model://", "package://"):
+        if uri.startswith(scheme):
+            rest = uri[len(scheme):]
+            pkg, _, sub = rest.partition("/")
+            candidates = [model_dir / sub]
+            for anc in [model_dir, *model_dir.resolve().parents]:
+                candidates.append(anc / pkg / sub)
+                if anc.name == pkg:
+                    candidates.append(anc / sub)
+            for c in candidates:
+                if c.is_file():
+                    return str(resolve_inside(model_dir, str(c), allow_outside, where))
+            raise ModelError([(where, f"mesh {uri!r} not found under {model_dir} or a folder named {pkg!r} above it")])
+    if "://" in uri:
+        raise ModelError([(where, f"mesh URI {uri!r} uses an unsupported scheme; use a relative path")])
+    return str(resolve_inside(model_dir, uri, allow_outside, where))
+
+
+def relative_meshes(model: Model, mapping: dict[str, str]) -> None:
+    """Point every mesh of `model` (a copy) at its relative URI."""
+    for lk in model.links:
+        for g in (*lk.visuals, *lk.collisions):
+            if isinstance(g.geometry, Mesh):
+                g.geometry = Mesh(mapping[g.geometry.path], g.geometry.scale)

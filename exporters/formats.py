@@ -1,0 +1,70 @@
+"""One entry point per direction: read_model(path) and write_model(model, path),
+the format chosen from the file name (.sdf, .xml for MJCF, .urdf, model.json or a
+folder) or given."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .model import Model, ModelError
+from .units import SI, Units
+
+FORMATS = ("json", "sdf", "mjcf", "urdf")
+
+
+def format_of(path: str | Path, given: str | None = None) -> str:
+    if given:
+        if given not in FORMATS:
+            raise ModelError(f"unknown format {given!r}; use one of {', '.join(FORMATS)}")
+        return given
+    p = Path(path)
+    suffix = p.suffix.lower()
+    if suffix == ".json" or p.is_dir() or suffix == "":
+        return "json"
+    if suffix in (".sdf", ".world"):
+        return "sdf"
+    if suffix in (".xml", ".mjcf"):
+        return "mjcf"
+    if suffix == ".urdf":
+        return "urdf"
+    raise ModelError(f"cannot tell the format of {p} from its extension; "
+                     "use .sdf, .xml (MJCF), .urdf, model.json or a folder, or pass --to/--from")
+
+
+def read_model(path: str | Path, fmt: str | None = None, units: Units | None = None,
+               allow_outside_paths: bool = False, model_dir: str | Path | None = None) -> Model:
+    """Read any supported file into an SI Model. `units` overrides the unit system
+    the file records (use MM_G for foreign files written in mm and g)."""
+    fmt = format_of(path, fmt)
+    if not Path(path).exists():
+        raise ModelError(f"{path} does not exist")
+    if fmt == "json":
+        from .model_json import read_model_json
+        return read_model_json(path, allow_outside_paths=allow_outside_paths, check=False)
+    kwargs = dict(units=units, allow_outside_paths=allow_outside_paths, model_dir=model_dir)
+    if fmt == "sdf":
+        from .sdf import read_sdf
+        return read_sdf(path, **kwargs)
+    if fmt == "mjcf":
+        from .mjcf import read_mjcf
+        return read_mjcf(path, **kwargs)
+    from .urdf import read_urdf
+    return read_urdf(path, **kwargs)
+
+
+def write_model(model: Model, path: str | Path, fmt: str | None = None, units: Units = SI) -> Path:
+    """Check the model, then write it (meshes copied beside it); all or nothing."""
+    fmt = format_of(path, fmt)
+    if fmt == "json":
+        if units != SI:
+            raise ModelError("model.json is always SI; --units applies to SDF, MJCF and URDF")
+        from .model_json import write_model_json
+        return write_model_json(model, path)
+    if fmt == "sdf":
+        from .sdf import write_sdf
+        return write_sdf(model, path, units=units)
+    if fmt == "mjcf":
+        from .mjcf import write_mjcf
+        return write_mjcf(model, path, units=units)
+    from .urdf import write_urdf
+    return write_urdf(model, path, units=units)

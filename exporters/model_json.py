@@ -1,0 +1,210 @@
+"""The Model's JSON form: a model directory holding model.json and meshes/.
+Loading validates against docs/model.schema.json and then the model checks, and
+reports every problem with its path (`links[3].inertial.mass: must be > 0`)."""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+from dataclasses import asdict
+from functools import lru_cache
+from importlib import resources
+from pathlib import Path
+
+import jsonschema
+
+from .checks import check_model
+from .files import copy_meshes, relative_meshes, staged_output
+from .model import (Box, Capsule, Collision, Cylinder, Dof, Inertial, Joint, Link, Material, Mesh, Model,
+                    ModelError, Muscle, MusclePoint, Sphere, Visual, resolve_inside)
+from .transforms import Pose
+
+FORMAT = "scan2sim.model"
+VERSION = 1
+MAX_BYTES = 64 * 1024 * 1024
+
+
+@lru_cache(maxsize=1)
+def schema() -> dict:
+    return json.loads(resources.files("scan2sim.exporters").joinpath("model.schema.json").read_text())
+
+
+def _pose(p: Pose) -> dict:
+    return {"xyz": list(p.xyz), "quat": list(p.quat)}
+
+
+def _geometry(g) -> dict:
+    if isinstance(g, Mesh):
+        return {"type": "mesh", "path": g.path, "scale": list(g.scale)}
+    if isinstance(g, Box):
+        return {"type": "box", "size": list(g.size)}
+    if isinstance(g, Sphere):
+        return {"type": "sphere", "radius": g.radius}
+    if isinstance(g, Cylinder):
+        return {"type": "cylinder", "radius": g.radius, "length": g.length}
+    if isinstance(g, Capsule):
+        return {"type": "capsule", "radius": g.radius, "length": g.length}
+    raise TypeError(f"unknown geometry {g!r}")
+
+
+def model_to_dict(model: Model) -> dict:
+    def inertial(i: Inertial) -> dict:
+        ixx, iyy, izz, ixy, ixz, iyz = i.inertia
+        return {"mass": i.mass, "com": list(i.com),
+                "inertia": {"ixx": ixx, "iyy": iyy, "izz": izz, "ixy": ixy, "ixz": ixz, "iyz": iyz}}
+
+    links = []
+    for lk in model.links:
+        d = {"name": lk.name, "pose": _pose(lk.pose)}
+        if lk.inertial is not None:
+            d["inertial"] = inertial(lk.inertial)
+        d["visuals"] = [{"name": v.name, "pose": _pose(v.pose), "geometry": _geometry(v.geometry),
+                         **({"material": {"name": v.material.name, "rgba": list(v.material.rgba)}} if v.material else {})}
+                        for v in lk.visuals]
+        d["collisions"] = [{"name": c.name, "pose": _pose(c.pose), "geometry": _geometry(c.geometry),
+                            "friction": c.friction} for c in lk.collisions]
+        links.append(d)
+    joints = [{"name": j.name, "parent": j.parent, "child": j.child, "pose": _pose(j.pose),
+               "dofs": [{**asdict(d), "axis": list(d.axis)} for d in j.dofs]} for j in model.joints]
+    muscles = [{"name": m.name, "points": [{"link": p.link, "position": list(p.position)} for p in m.points],
+                "max_isometric_force": m.max_isometric_force, "optimal_fiber_length": m.optimal_fiber_length,
+                "tendon_slack_length": m.tendon_slack_length, "pennation_angle": m.pennation_angle,
+                "max_contraction_velocity": m.max_contraction_velocity} for m in model.muscles]
+    return {"format": FORMAT, "version": VERSION, "name": model.name, "links": links, "joints": joints,
+            "muscles": muscles, "meta": model.meta}
+
+
+def _path_text(path) -> str:
+    out = ""
+    for p in path:
+        out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else str(p))
+    return out
+
+
+def _schema_message(err: jsonschema.ValidationError) -> str:
+    v = err.validator
+    if v == "exclusiveMinimum":
+        return f"must be > {err.validator_value} (is {err.instance})"
+    if v == "minimum":
+        return f"must be >= {err.validator_value} (is {err.instance})"
+    if v == "required":
+        return err.message.replace("is a required property", "is missing")
+    if v == "additionalProperties":
+        return err.message.replace("Additional properties are not allowed", "unknown field(s)")
+    if v == "oneOf" and isinstance(err.instance, dict):
+        return (f"geometry type {err.instance.get('type')!r} is unknown or its fields are wrong; "
+                "use mesh (path, scale), box (size), sphere (radius), cylinder or capsule (radius, length)")
+    return err.message
+
+
+def dict_problems(data) -> list[tuple[str, str]]:
+    validator = jsonschema.Draft202012Validator(schema())
+    errors = sorted(validator.iter_errors(data), key=lambda e: [str(p) for p in e.absolute_path])
+    return [(_path_text(e.absolute_path), _schema_message(e)) for e in errors]
+
+
+def _pose_from(d: dict | None) -> Pose:
+    d = d or {}
+    return Pose(tuple(d.get("xyz", (0.0, 0.0, 0.0))), tuple(d.get("quat", (1.0, 0.0, 0.0, 0.0))))
+
+
+def _geometry_from(d: dict, model_dir: Path, allow_outside: bool, where: str):
+    t = d["type"]
+    if t == "mesh":
+        path = resolve_inside(model_dir, d["path"], allow_outside, f"{where}.path")
+        return Mesh(str(path), tuple(d.get("scale", (1.0, 1.0, 1.0))))
+    if t == "box":
+        return Box(tuple(d["size"]))
+    if t == "sphere":
+        return Sphere(d["radius"])
+    if t == "cylinder":
+        return Cylinder(d["radius"], d["length"])
+    return Capsule(d["radius"], d["length"])
+
+
+def model_from_dict(data: dict, model_dir: Path, allow_outside: bool = False, source: str | None = None) -> Model:
+    problems = dict_problems(data)
+    if problems:
+        raise ModelError(problems, source=source)
+    links = []
+    for i, d in enumerate(data["links"]):
+        inertial = None
+        if "inertial" in d:
+            di = d["inertial"]
+            t = di.get("inertia", {})
+            inertial = Inertial(di["mass"], tuple(di.get("com", (0.0, 0.0, 0.0))),
+                                (t.get("ixx", 0.0), t.get("iyy", 0.0), t.get("izz", 0.0),
+                                 t.get("ixy", 0.0), t.get("ixz", 0.0), t.get("iyz", 0.0)))
+        visuals = [Visual(v["name"], _geometry_from(v["geometry"], model_dir, allow_outside, f"links[{i}].visuals[{k}].geometry"),
+                          _pose_from(v.get("pose")),
+                          Material(v["material"].get("name", "default"), tuple(v["material"].get("rgba", (0.8, 0.8, 0.8, 1.0))))
+                          if "material" in v else None)
+                   for k, v in enumerate(d.get("visuals", []))]
+        collisions = [Collision(c["name"], _geometry_from(c["geometry"], model_dir, allow_outside, f"links[{i}].collisions[{k}].geometry"),
+                                _pose_from(c.get("pose")), c.get("friction"))
+                      for k, c in enumerate(d.get("collisions", []))]
+        links.append(Link(d["name"], _pose_from(d.get("pose")), inertial, visuals, collisions))
+    joints = [Joint(j["name"], j["parent"], j["child"],
+                    [Dof(**{**dd, "axis": tuple(dd.get("axis", (0.0, 0.0, 1.0)))}) for dd in j.get("dofs", [])],
+                    _pose_from(j.get("pose"))) for j in data["joints"]]
+    muscles = [Muscle(m["name"], [MusclePoint(p["link"], tuple(p["position"])) for p in m["points"]],
+                      m["max_isometric_force"], m["optimal_fiber_length"], m["tendon_slack_length"],
+                      m.get("pennation_angle", 0.0), m.get("max_contraction_velocity", 10.0))
+               for m in data.get("muscles", [])]
+    return Model(data["name"], links, joints, muscles, dict(data.get("meta", {})))
+
+
+def read_model_json(path: str | Path, allow_outside_paths: bool = False, check: bool = True) -> Model:
+    """Load model.json (or a folder holding it); mesh paths resolve against its folder."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "model.json"
+    try:
+        raw = path.read_bytes()
+    except OSError as e:
+        raise ModelError(f"cannot read {path}: {e.strerror}") from None
+    if len(raw) > MAX_BYTES:
+        raise ModelError(f"{path}: {len(raw)} bytes is over the {MAX_BYTES} byte limit for model.json")
+
+    def no_constants(name):
+        raise ValueError(f"{name} is not a number JSON allows")
+
+    try:
+        data = json.loads(raw, parse_constant=no_constants)
+    except (ValueError, UnicodeDecodeError) as e:
+        raise ModelError(f"{path}: not valid JSON ({e}); fix the file or re-export it") from None
+    model = model_from_dict(data, path.parent, allow_outside_paths, source=str(path))
+    return check_model(model, source=str(path)) if check else model
+
+
+def write_model_json(model: Model, out: str | Path, check: bool = True) -> Path:
+    """Write a model directory: `out` is the folder (or its model.json). Meshes are
+    copied into meshes/ and referenced relatively. All or nothing."""
+    out = Path(out)
+    target = out if out.suffix == ".json" else out / "model.json"
+    if check:
+        check_model(model)
+    m = copy.deepcopy(model)
+    with staged_output(target) as stage:
+        mapping = copy_meshes(m, stage)
+        relative_meshes(m, mapping)
+        data = model_to_dict(m)
+        for value in _numbers(data):
+            if not math.isfinite(value):
+                raise ModelError(f"model {model.name!r} holds a non-finite number ({value}); fix it before writing")
+        (stage / target.name).write_text(json.dumps(data, indent=1) + "\n")
+    return target
+
+
+def _numbers(obj):
+    if isinstance(obj, bool):
+        return
+    if isinstance(obj, (int, float)):
+        yield float(obj)
+    elif isinstance(obj, dict):
+        for v in obj.values():
+            yield from _numbers(v)
+    elif isinstance(obj, (list, tuple)):
+        for v in obj:
+            yield from _numbers(v)

@@ -1,0 +1,48 @@
+"""Parsing untrusted XML: no DTDs, no external entities, no network, no entity
+expansion (so no billion laughs), bounded size and depth."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from lxml import etree
+
+from .model import ModelError
+
+MAX_BYTES = 256 * 1024 * 1024
+
+
+def parse_xml(path: str | Path, what: str = "XML") -> etree._Element:
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise ModelError(f"cannot read {what} file {path}: {e.strerror}") from None
+    return parse_xml_bytes(data, str(path), what)
+
+
+def parse_xml_bytes(data: bytes, source: str, what: str = "XML") -> etree._Element:
+    if len(data) > MAX_BYTES:
+        raise ModelError(f"{source}: {what} file is {len(data)} bytes, over the {MAX_BYTES} byte limit")
+    head = data[:4096].lower()
+    if b"<!doctype" in head or b"<!entity" in data.lower():
+        raise ModelError(f"{source}: {what} files with a DOCTYPE or ENTITY declaration are refused "
+                         "(they can read local files or expand without bound); remove the declaration")
+    parser = etree.XMLParser(resolve_entities=False, no_network=True, load_dtd=False, dtd_validation=False,
+                             huge_tree=False, remove_comments=True, remove_pis=True)
+    try:
+        root = etree.fromstring(data, parser)
+    except etree.XMLSyntaxError as e:
+        raise ModelError(f"{source}: not well-formed {what} ({e.msg}, line {e.lineno}); "
+                         "fix the file or re-export it") from None
+    if root is None:
+        raise ModelError(f"{source}: empty {what} document")
+    for el in root.iter():
+        if isinstance(el, etree._Entity):
+            raise ModelError(f"{source}: entity references are refused in {what} files")
+    return root
+
+
+def local(tag) -> str:
+    """Tag name without a namespace."""
+    return tag.split("}", 1)[1] if isinstance(tag, str) and tag.startswith("{") else tag

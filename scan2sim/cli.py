@@ -1,0 +1,68 @@
+"""`scan2sim <verb>`: every command line entry point. Verbs live with their layer
+(module.COMMANDS) and are imported only when used, so `--help` stays fast and a
+verb whose optional dependencies are missing does not break the others."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from . import __version__
+from .errors import UserError
+
+VERBS: dict[str, tuple[str, str]] = {
+    "convert": ("scan2sim.exporters.cli", "convert a model between model.json, SDF, MJCF and URDF"),
+    "validate": ("scan2sim.exporters.cli", "check a model (tree, names, masses, inertia, limits, meshes)"),
+    "sample": ("scan2sim.mesh_pipeline.cli", "write the embedded synthetic insect scan, labels and rig spec"),
+    "mesh": ("scan2sim.mesh_pipeline.cli", "turn a scan or label volume into watertight part meshes"),
+    "build": ("scan2sim.mesh_pipeline.cli", "rig part meshes into a model directory with SDF and MJCF"),
+    "simulate": ("scan2sim.headless.cli", "simulate a model in PyBullet or MuJoCo and log to HDF5"),
+    "analyze": ("scan2sim.headless.cli", "gait diagram, torques, forces and stability plots from a log"),
+    "sweep": ("scan2sim.headless.cli", "run a grid of simulations on local processes or Dask"),
+    "render": ("scan2sim.headless.cli", "render a log in Blender with force arrows and centre of mass"),
+    "demo": ("scan2sim.headless.cli", "run the whole chain on the embedded synthetic scan"),
+    "addon": ("scan2sim.blender_addon.cli", "build the Blender extension zip"),
+}
+
+
+def _module_commands(verb: str):
+    module_name = VERBS[verb][0]
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as e:
+        raise UserError(f"'scan2sim {verb}' needs a package that is not installed ({e.name}); "
+                        "install scan2sim with its extras: pip install 'scan2sim[mesh,sim]'") from None
+    if verb not in getattr(module, "COMMANDS", {}):
+        raise UserError(f"'scan2sim {verb}' is not available in this version")
+    return module.COMMANDS[verb]
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = argparse.ArgumentParser(prog="scan2sim", description=__doc__.split("\n")[0].strip("`: "))
+    parser.add_argument("--version", action="version", version=f"scan2sim {__version__}")
+    sub = parser.add_subparsers(dest="verb", metavar="VERB")
+    for verb, (_, text) in VERBS.items():
+        sub.add_parser(verb, help=text, add_help=False)
+    if not argv or argv[0] not in VERBS:
+        args = parser.parse_args(argv)
+        parser.print_help()
+        return 0 if not argv else 2
+    verb = argv[0]
+    try:
+        add_arguments, run = _module_commands(verb)
+        vp = argparse.ArgumentParser(prog=f"scan2sim {verb}", description=VERBS[verb][1])
+        add_arguments(vp)
+        args = vp.parse_args(argv[1:])
+        return int(run(args) or 0)
+    except UserError as e:
+        print(f"scan2sim {verb}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"scan2sim {verb}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
