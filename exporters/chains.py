@@ -89,19 +89,45 @@ def fold(flat_links: list[FlatLink], flat_joints: list[FlatJoint], groups: dict[
          tolerance: float = 1e-9, source: str | None = None) -> tuple[list[Link], list[Joint]]:
     """Fold chains through dummy links (`FlatLink.dummy`) back into multi-DoF joints.
 
-    `groups` maps a joint name to its DoF names, for joints whose name is not the
-    name of their last DoF. A chain whose hinges do not meet at one point cannot be
-    one joint: with links marked dummy by the writer that is an error, otherwise the
-    links are kept as they are."""
+    A chain parent -> dummies -> child whose hinges meet at the child's joint origin
+    becomes one joint of the child (what scan2sim writes). A chain whose dummies sit
+    at the parent's own joint centre instead (NeuroMechFly's hind coxae: Thorax -pitch->
+    Coxa -yaw-> d -roll-> d -pitch-> Femur) folds upstream: its DoFs join the parent's
+    joint, which they share a centre with, and the last joint attaches the child to the
+    parent. Every world-frame screw axis stays in the same order, so the motion of
+    every link downstream is unchanged; the parent link now turns with all DoFs of its
+    anatomical joint. `groups` maps joint names to DoF names where a joint is not
+    named after its last DoF."""
     links = {lk.name: lk for lk in flat_links}
     by_child = {j.child: j for j in flat_joints}
     dof_to_group = {tuple(v): k for k, v in (groups or {}).items()}
     scale = max([float(np.linalg.norm(lk.pose.xyz)) for lk in flat_links] + [1e-300])
 
-    def frame(j: FlatJoint) -> Pose:
+    def frame(j) -> Pose:
         return links[j.child].pose @ j.pose
 
-    out_joints: list[Joint] = []
+    def through(chain: list[FlatJoint], centre: Pose) -> tuple[bool, list[Dof], str]:
+        """Whether every hinge of `chain` passes through `centre`; its DoFs in that frame."""
+        r_t = centre.rotation.T
+        dofs = []
+        for cj in chain:
+            if cj.dof is None:
+                raise ModelError([("", f"fixed joint {cj.name!r} inside a chain of DoFs")], source)
+            f = frame(cj)
+            u = f.rotation @ np.asarray(cj.dof.axis, dtype=float)
+            if cj.dof.type == "hinge":
+                offset = np.asarray(f.xyz) - np.asarray(centre.xyz)
+                miss = float(np.linalg.norm(np.cross(offset, u / np.linalg.norm(u))))
+                if miss > tolerance * scale:
+                    return False, [], f"joint {cj.name!r} misses it by {miss:.3g}"
+            dofs.append(replace(cj.dof, axis=tuple(float(v) for v in r_t @ u)))
+        return True, dofs, ""
+
+    def name_for(dofs: list[Dof], default: str) -> str:
+        return dof_to_group.get(tuple(d.name for d in dofs), default)
+
+    out: dict[str, Joint] = {}
+    upstream: list[list[FlatJoint]] = []
     for j in flat_joints:
         if j.child in links and links[j.child].dummy:
             continue
@@ -113,31 +139,45 @@ def fold(flat_links: list[FlatLink], flat_joints: list[FlatJoint], groups: dict[
             chain.insert(0, up)
         if len(chain) == 1:
             dofs = [j.dof] if j.dof is not None else []
-            name = dof_to_group.get(tuple(d.name for d in dofs), j.name)
-            out_joints.append(Joint(name, j.parent, j.child, dofs, j.pose))
+            out[j.child] = Joint(name_for(dofs, j.name), j.parent, j.child, dofs, j.pose)
             continue
-        final = frame(chain[-1])
-        r_final_t = final.rotation.T
-        dofs = []
-        for cj in chain:
-            if cj.dof is None:
-                raise ModelError([("", f"fixed joint {cj.name!r} inside a chain of DoFs")], source)
-            f = frame(cj)
-            u = f.rotation @ np.asarray(cj.dof.axis, dtype=float)
-            if cj.dof.type == "hinge":
-                offset = np.asarray(f.xyz) - np.asarray(final.xyz)
-                miss = np.linalg.norm(np.cross(offset, u / np.linalg.norm(u)))
-                if miss > tolerance * scale:
-                    raise ModelError([("", f"joint {cj.name!r} is in a chain through dummy links, but its axis "
-                                           f"misses the chain's rotation centre by {miss:.3g}; it cannot be one joint")],
-                                     source)
-            b = r_final_t @ u
-            dofs.append(replace(cj.dof, axis=tuple(float(v) for v in b)))
-        name = dof_to_group.get(tuple(d.name for d in dofs), chain[-1].name)
-        out_joints.append(Joint(name, chain[0].parent, j.child, dofs, chain[-1].pose))
+        ok, dofs, _ = through(chain, frame(chain[-1]))
+        if ok and not _at_parents_centre(chain, links, by_child, frame):
+            out[j.child] = Joint(name_for(dofs, chain[-1].name), chain[0].parent, j.child, dofs, chain[-1].pose)
+        else:
+            upstream.append(chain)
+    for chain in upstream:
+        bottom, top = chain[-1], chain[0]
+        host = out.get(top.parent)
+        ok, dofs, why = (False, [], f"{top.parent!r} has no joint to join")
+        if host is not None:
+            ok, dofs, why = through(chain[:-1], links[host.child].pose @ host.pose)
+        if not ok or host.is_fixed:
+            raise ModelError([("", f"the chain of joints {', '.join(c.name for c in chain)} passes through dummy "
+                                   f"links but meets neither the child's nor the parent's joint centre ({why}); "
+                                   "it cannot be folded into one joint")], source)
+        host.dofs = host.dofs + dofs
+        host.name = name_for(host.dofs, host.name)
+        out[bottom.child] = Joint(name_for([bottom.dof], bottom.name), top.parent, bottom.child, [bottom.dof],
+                                  bottom.pose)
+    order = [j.child for j in flat_joints if j.child in out]
     out_links = [Link(lk.name, lk.pose, lk.inertial, lk.visuals, lk.collisions)
                  for lk in flat_links if not lk.dummy]
-    return out_links, out_joints
+    return out_links, [out[c] for c in order]
+
+
+def _at_parents_centre(chain, links, by_child, frame) -> bool:
+    """Whether the dummies of `chain` sit at the parent's joint centre rather than the
+    child's: then they belong to the parent's joint (see fold)."""
+    parent_joint = by_child.get(chain[0].parent)
+    if parent_joint is None:
+        return False
+    centre = np.asarray(frame(parent_joint).xyz)
+    child_centre = np.asarray(frame(chain[-1]).xyz)
+    scale = max(float(np.linalg.norm(centre - child_centre)), 1e-300)
+    if scale < 1e-12 * max(float(np.linalg.norm(centre)), 1e-300):
+        return False
+    return all(np.linalg.norm(np.asarray(links[c.child].pose.xyz) - centre) < 1e-9 * scale for c in chain[:-1])
 
 
 def mark_dummies(flat_links: list[FlatLink], flat_joints: list[FlatJoint], names: set[str] | None) -> None:

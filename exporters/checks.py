@@ -87,7 +87,7 @@ def _tree_problems(model: Model) -> list[Problem]:
                 cycle = seen[seen.index(cur):] + [cur]
                 return [("joints", "the joints form a cycle: " + " -> ".join(reversed(cycle)))]
             seen.append(cur)
-    roots = [lk.name for lk in model.links if lk.name not in parent]
+    roots = [lk.name for lk in model.links if parent.get(lk.name, WORLD) == WORLD]
     if len(roots) != 1:
         out.append(("links", f"the links form {len(roots)} separate trees (roots: {', '.join(roots)}); "
                              "connect them with joints so there is exactly one root"))

@@ -53,31 +53,32 @@ def copy_meshes(model: Model, stage: Path, subdir: str = "meshes") -> dict[str, 
     return mapping
 
 
-def resolve_mesh_uri(uri: str, model_dir: Path, allow_outside: bool, where: str) -> str:
-    """Absolute path for a mesh URI in a file read from `model_dir`.
+def resolve_mesh_uri(uri: str, model_dir: Path, allow_outside: bool, where: str, root: Path | None = None) -> str:
+    """Absolute path for a mesh URI in a file that lies in `model_dir`; the result must
+    stay inside `root` (default `model_dir`) unless `allow_outside`.
 
     model://NAME/rest and package://NAME/rest are looked up as `rest` under the
     model directory and as NAME/rest under it and its parents, the usual layouts of
     a Gazebo model folder or a ROS package."""
     uri = uri.strip()
     if uri.startswith("file://"):
-        return str(resolve_inside(model_dir, uri[len("file://"):], allow_outside, where))
+        return str(resolve_inside(model_dir, uri[len("file://"):], allow_outside, where, root))
     for scheme in ("model://", "package://"):
         if uri.startswith(scheme):
             rest = uri[len(scheme):]
             pkg, _, sub = rest.partition("/")
-            candidates = [model_dir / sub]
-            for anc in [model_dir, *model_dir.resolve().parents]:
+            candidates = [Path(model_dir) / sub]
+            for anc in [model_dir, *Path(model_dir).resolve().parents]:
                 candidates.append(anc / pkg / sub)
                 if anc.name == pkg:
                     candidates.append(anc / sub)
             for c in candidates:
                 if c.is_file():
-                    return str(resolve_inside(model_dir, str(c), allow_outside, where))
+                    return str(resolve_inside(model_dir, str(c), allow_outside, where, root))
             raise ModelError([(where, f"mesh {uri!r} not found under {model_dir} or a folder named {pkg!r} above it")])
     if "://" in uri:
         raise ModelError([(where, f"mesh URI {uri!r} uses an unsupported scheme; use a relative path")])
-    return str(resolve_inside(model_dir, uri, allow_outside, where))
+    return str(resolve_inside(model_dir, uri, allow_outside, where, root))
 
 
 def relative_meshes(model: Model, mapping: dict[str, str]) -> None:

@@ -1,0 +1,448 @@
+"""SDFormat writer and reader.
+
+Writes SDF 1.8 (the first version with capsules; libsdformat 12+ and PyBullet
+read it). Reads SDF 1.4 to 1.10 models: link poses in the model frame, joint
+poses relative to the child link, axes in the joint frame (or the model frame
+with `use_parent_model_frame` / `expressed_in="__model__"`). Multi-DoF joints are
+chains of single-DoF joints through dummy links (see chains.py)."""
+
+from __future__ import annotations
+
+import copy
+import math
+from pathlib import Path
+
+import numpy as np
+from lxml import etree
+
+from .chains import FlatJoint, FlatLink, expand, fold, mark_dummies
+from .checks import check_model
+from .files import copy_meshes, relative_meshes, resolve_mesh_uri, staged_output
+from .meta import NAMESPACE, Meta, extras_for, joint_groups
+from .model import (WORLD, Box, Capsule, Collision, Cylinder, Dof, Inertial, Material, Mesh, Model, ModelError,
+                    Sphere, Visual)
+from .sidecar import read_muscles_sidecar, write_muscles_sidecar
+from .transforms import Pose
+from .units import SI, Units, from_units, to_units
+from .xmlsafe import local, parse_xml
+
+SDF_VERSION = "1.8"
+UNLIMITED = 1e16
+"""SDFormat's default joint limit: at or beyond it a DoF is unlimited."""
+JOINT_TYPES = {"revolute": "hinge", "continuous": "hinge", "prismatic": "slide", "fixed": None}
+_EXTRA_DOF_FIELDS = ("armature",)
+
+
+def _num(v: float) -> str:
+    return repr(float(v))
+
+
+def _vec(values) -> str:
+    return " ".join(_num(v) for v in values)
+
+
+def _pose_text(p: Pose) -> str:
+    return _vec((*p.xyz, *p.rpy))
+
+
+def _sub(parent, tag: str, text: str | None = None, **attrs):
+    el = etree.SubElement(parent, tag, {k: str(v) for k, v in attrs.items()})
+    if text is not None:
+        el.text = text
+    return el
+
+
+def _geometry(parent, g) -> None:
+    geo = _sub(parent, "geometry")
+    if isinstance(g, Mesh):
+        m = _sub(geo, "mesh")
+        _sub(m, "uri", g.path)
+        _sub(m, "scale", _vec(g.scale))
+    elif isinstance(g, Box):
+        _sub(_sub(geo, "box"), "size", _vec(g.size))
+    elif isinstance(g, Sphere):
+        _sub(_sub(geo, "sphere"), "radius", _num(g.radius))
+    elif isinstance(g, Cylinder):
+        c = _sub(geo, "cylinder")
+        _sub(c, "radius", _num(g.radius))
+        _sub(c, "length", _num(g.length))
+    elif isinstance(g, Capsule):
+        c = _sub(geo, "capsule")
+        _sub(c, "radius", _num(g.radius))
+        _sub(c, "length", _num(g.length))
+    else:
+        raise TypeError(f"unknown geometry {g!r}")
+
+
+def _write_link(model_el, lk: FlatLink) -> None:
+    el = _sub(model_el, "link", name=lk.name)
+    _sub(el, "pose", _pose_text(lk.pose))
+    if lk.inertial is not None:
+        i = lk.inertial
+        ine = _sub(el, "inertial")
+        _sub(ine, "pose", _vec((*i.com, 0.0, 0.0, 0.0)))
+        _sub(ine, "mass", _num(i.mass))
+        t = _sub(ine, "inertia")
+        for name, v in zip(("ixx", "iyy", "izz", "ixy", "ixz", "iyz"), i.inertia):
+            _sub(t, name, _num(v))
+    for c in lk.collisions:
+        ce = _sub(el, "collision", name=c.name)
+        _sub(ce, "pose", _pose_text(c.pose))
+        _geometry(ce, c.geometry)
+        if c.friction is not None:
+            fr = _sub(_sub(ce, "surface"), "friction")
+            ode = _sub(fr, "ode")
+            _sub(ode, "mu", _num(c.friction))
+            _sub(ode, "mu2", _num(c.friction))
+            _sub(_sub(fr, "bullet"), "friction", _num(c.friction))
+    for v in lk.visuals:
+        ve = _sub(el, "visual", name=v.name)
+        _sub(ve, "pose", _pose_text(v.pose))
+        _geometry(ve, v.geometry)
+        if v.material is not None:
+            me = _sub(ve, "material")
+            _sub(me, "ambient", _vec(v.material.rgba))
+            _sub(me, "diffuse", _vec(v.material.rgba))
+
+
+def _write_joint(model_el, j: FlatJoint) -> None:
+    d = j.dof
+    if d is None:
+        kind = "fixed"
+    elif d.type == "slide":
+        kind = "prismatic"
+    else:
+        kind = "revolute" if d.limited else "continuous"
+    el = _sub(model_el, "joint", name=j.name, type=kind)
+    _sub(el, "parent", j.parent)
+    _sub(el, "child", j.child)
+    _sub(el, "pose", _pose_text(j.pose))
+    if d is None:
+        return
+    axis = _sub(el, "axis")
+    _sub(axis, "xyz", _vec(d.axis))
+    limit = _sub(axis, "limit")
+    _sub(limit, "lower", _num(d.lower if d.limited else -UNLIMITED))
+    _sub(limit, "upper", _num(d.upper if d.limited else UNLIMITED))
+    _sub(limit, "effort", _num(-1.0 if d.effort is None else d.effort))
+    _sub(limit, "velocity", _num(-1.0 if d.velocity is None else d.velocity))
+    dyn = _sub(axis, "dynamics")
+    _sub(dyn, "damping", _num(d.damping))
+    _sub(dyn, "friction", _num(d.friction))
+    _sub(dyn, "spring_reference", _num(d.spring_reference))
+    _sub(dyn, "spring_stiffness", _num(d.stiffness))
+
+
+def sdf_tree(model: Model, units: Units = SI) -> etree._ElementTree:
+    """The SDF document for a model already expressed in `units` with final mesh URIs."""
+    flat_links, flat_joints = expand(model.links, model.joints)
+    meta = Meta(units=units, joint_dofs=joint_groups(model), model_name=model.name,
+                dummy_links=[lk.name for lk in flat_links if lk.dummy],
+                dof_extras=extras_for(model, _EXTRA_DOF_FIELDS))
+    root = etree.Element("sdf", version=SDF_VERSION, nsmap={"scan2sim": NAMESPACE})
+    model_el = _sub(root, "model", name=model.name)
+    _sub(model_el, f"{{{NAMESPACE}}}meta", meta.to_json())
+    for lk in flat_links:
+        _write_link(model_el, lk)
+    for j in flat_joints:
+        _write_joint(model_el, j)
+    return etree.ElementTree(root)
+
+
+def write_sdf(model: Model, path: str | Path, units: Units = SI) -> Path:
+    """Write `model` (SI) as SDF in `units`, meshes copied into meshes/ beside it."""
+    path = Path(path)
+    check_model(model)
+    m = copy.deepcopy(to_units(model, units))
+    with staged_output(path) as stage:
+        relative_meshes(m, copy_meshes(m, stage))
+        sdf_tree(m, units).write(str(stage / path.name), xml_declaration=True, encoding="utf-8", pretty_print=True)
+        write_muscles_sidecar(m, stage, path.name)
+    return path
+
+
+# --- reading -----------------------------------------------------------------------------------------------
+
+
+class _Reader:
+    def __init__(self, path: Path, model_dir: Path, allow_outside: bool):
+        self.path = path
+        self.source = str(path)
+        self.file_dir = path.parent
+        self.model_dir = model_dir
+        self.allow_outside = allow_outside
+
+    def fail(self, where: str, message: str):
+        raise ModelError([(where, message)], source=self.source)
+
+    def floats(self, el, n: int | None, where: str) -> list[float]:
+        text = (el.text or "").split() if el is not None else []
+        try:
+            vals = [float(t) for t in text]
+        except ValueError:
+            self.fail(where, f"{el.text!r} is not a list of numbers")
+        if n is not None and len(vals) != n:
+            self.fail(where, f"expects {n} numbers, found {len(vals)} ({(el.text or '').strip()!r})")
+        if not all(math.isfinite(v) for v in vals):
+            self.fail(where, f"holds a non-finite number ({(el.text or '').strip()!r})")
+        return vals
+
+    def number(self, parent, tag: str, default: float | None, where: str) -> float | None:
+        el = parent.find(tag) if parent is not None else None
+        if el is None or not (el.text or "").strip():
+            return default
+        return self.floats(el, 1, f"{where}/{tag}")[0]
+
+    def pose(self, el, where: str) -> tuple[Pose, str]:
+        """The pose element of `el` and the frame it is relative to ('' = default)."""
+        p = el.find("pose")
+        if p is None:
+            return Pose(), ""
+        fmt = p.get("rotation_format", "euler_rpy")
+        vals = self.floats(p, 7 if fmt == "quat_xyzw" else 6, f"{where}/pose")
+        if fmt == "quat_xyzw":
+            x, y, z, w = vals[3:]
+            return Pose(tuple(vals[:3]), (w, x, y, z)), p.get("relative_to", "")
+        rpy = np.radians(vals[3:]) if p.get("degrees", "false").lower() in ("true", "1") else vals[3:]
+        return Pose.from_rpy(vals[:3], rpy), p.get("relative_to", "")
+
+    def geometry(self, el, where: str):
+        geo = el.find("geometry")
+        if geo is None or len(geo) == 0:
+            self.fail(where, "has no geometry")
+        g = geo[0]
+        kind = local(g.tag)
+        w = f"{where}/geometry/{kind}"
+        if kind == "mesh":
+            uri = (g.findtext("uri") or "").strip()
+            if not uri:
+                self.fail(w, "mesh has no <uri>")
+            if g.find("submesh") is not None:
+                self.fail(w, "submeshes are not supported; split the mesh file")
+            scale = self.floats(g.find("scale"), 3, f"{w}/scale") if g.find("scale") is not None else [1.0] * 3
+            return Mesh(resolve_mesh_uri(uri, self.file_dir, self.allow_outside, f"{w}/uri", self.model_dir), tuple(scale))
+        if kind == "box":
+            return Box(tuple(self.floats(g.find("size"), 3, f"{w}/size")))
+        if kind == "sphere":
+            return Sphere(self.number(g, "radius", 1.0, w))
+        if kind in ("cylinder", "capsule"):
+            cls = Cylinder if kind == "cylinder" else Capsule
+            return cls(self.number(g, "radius", 1.0, w), self.number(g, "length", 1.0, w))
+        self.fail(w, f"{kind} geometry is not supported; use a mesh, box, sphere, cylinder or capsule")
+
+    def inertial(self, link_el, where: str) -> Inertial | None:
+        el = link_el.find("inertial")
+        if el is None:
+            return None
+        pose, rel = self.pose(el, f"{where}/inertial")
+        if rel:
+            self.fail(f"{where}/inertial/pose", "relative_to is not supported on inertials")
+        mass = self.number(el, "mass", 1.0, f"{where}/inertial")
+        t = el.find("inertia")
+        vals = [self.number(t, k, 1.0 if k in ("ixx", "iyy", "izz") else 0.0, f"{where}/inertial/inertia")
+                for k in ("ixx", "iyy", "izz", "ixy", "ixz", "iyz")]
+        # The tensor is about the inertial frame's axes: rotate it into the link's.
+        r = pose.rotation
+        return Inertial.from_tensor(mass, pose.xyz, r @ Inertial(mass, (0, 0, 0), tuple(vals)).tensor @ r.T)
+
+    def collision_friction(self, el) -> float | None:
+        fr = el.find("surface/friction")
+        if fr is None:
+            return None
+        for tag in ("ode/mu", "bullet/friction"):
+            if fr.find(tag) is not None:
+                return self.number(fr, tag, None, "surface/friction")
+        return None
+
+    def material(self, el) -> Material | None:
+        m = el.find("material")
+        if m is None:
+            return None
+        for tag in ("diffuse", "ambient"):
+            c = m.find(tag)
+            if c is not None and (c.text or "").strip():
+                vals = self.floats(c, None, f"material/{tag}")
+                if len(vals) in (3, 4):
+                    return Material(f"{el.get('name')}_material", tuple((vals + [1.0])[:4]))
+        return None
+
+
+def _find_model(root, reader: _Reader):
+    if local(root.tag) != "sdf":
+        reader.fail("", f"the root element is <{local(root.tag)}>, not <sdf>; is this an SDF file?")
+    models = root.findall("model") or [m for w in root.findall("world") for m in w.findall("model")]
+    if not models:
+        reader.fail("sdf", "holds no <model>")
+    if len(models) > 1:
+        reader.fail("sdf", f"holds {len(models)} models; put one model per file")
+    model_el = models[0]
+    if model_el.find("model") is not None:
+        reader.fail(f"model {model_el.get('name')!r}", "nested models are not supported; flatten the model")
+    if model_el.find("include") is not None:
+        reader.fail(f"model {model_el.get('name')!r}", "<include> is not supported; inline the included model")
+    return model_el
+
+
+def read_sdf(path: str | Path, units: Units | None = None, allow_outside_paths: bool = False,
+             model_dir: str | Path | None = None) -> Model:
+    """Read an SDF model into an SI Model. `units` overrides the file's recorded unit
+    system (SDF itself has none: a foreign file in mm and g needs MM_G)."""
+    path = Path(path)
+    reader = _Reader(path, Path(model_dir) if model_dir else path.parent, allow_outside_paths)
+    root = parse_xml(path, "SDF")
+    model_el = _find_model(root, reader)
+    meta_el = model_el.find(f"{{{NAMESPACE}}}meta")
+    meta = Meta.from_json(meta_el.text or "{}", reader.source) if meta_el is not None else None
+    file_units = units or (meta.units if meta else SI)
+
+    # The model's own <pose> places it in a world; the Model keeps model-frame poses.
+    link_els = model_el.findall("link")
+    names = [el.get("name") or "" for el in link_els]
+    joint_els = model_el.findall("joint")
+    children = {j.findtext("child", "").strip() for j in joint_els}
+    # A massless, shapeless link called world that no joint moves is the tether's anchor,
+    # which libsdformat reserves; read it as the world frame itself.
+    world_links = {el.get("name") for el in link_els if el.get("name") == WORLD and el.get("name") not in children
+                   and el.find("visual") is None and el.find("collision") is None
+                   and (reader.number(el.find("inertial"), "mass", 0.0, "") or 0.0) <= 0.0}
+
+    flat_links: list[FlatLink] = []
+    raw_poses: dict[str, tuple[Pose, str]] = {}
+    for el, name in zip(link_els, names):
+        where = f"link {name!r}"
+        if not name:
+            reader.fail("link", "a link has no name")
+        if name in world_links:
+            continue
+        raw_poses[name] = reader.pose(el, where)
+        visuals = [Visual(v.get("name") or f"{name}_visual_{k}", reader.geometry(v, f"{where}/visual"),
+                          reader.pose(v, f"{where}/visual")[0], reader.material(v))
+                   for k, v in enumerate(el.findall("visual"))]
+        collisions = [Collision(c.get("name") or f"{name}_collision_{k}", reader.geometry(c, f"{where}/collision"),
+                                reader.pose(c, f"{where}/collision")[0], reader.collision_friction(c))
+                      for k, c in enumerate(el.findall("collision"))]
+        flat_links.append(FlatLink(name, Pose(), reader.inertial(el, where), visuals, collisions))
+    link_poses = _resolve_link_poses(raw_poses, reader)
+    for lk in flat_links:
+        lk.pose = link_poses[lk.name]
+
+    flat_joints = [_read_joint(el, reader, link_poses, world_links) for el in joint_els]
+    _unlimit_tether(flat_joints, flat_links, reader)
+    mark_dummies(flat_links, flat_joints, set(meta.dummy_links) if meta else None)
+    links, joints = fold(flat_links, flat_joints, meta.joint_dofs if meta else None, source=reader.source)
+    if meta:
+        for j in joints:
+            for i, d in enumerate(j.dofs):
+                for key, value in meta.dof_extras.get(d.name, {}).items():
+                    if key in _EXTRA_DOF_FIELDS:
+                        setattr(j.dofs[i], key, float(value))
+    model = Model(model_el.get("name") or path.stem, links, joints,
+                  read_muscles_sidecar(path), {"source": str(path), "source_units": file_units.name})
+    return from_units(model, file_units)
+
+
+def _resolve_link_poses(raw: dict[str, tuple[Pose, str]], reader: _Reader) -> dict[str, Pose]:
+    out: dict[str, Pose] = {}
+
+    def resolve(name: str, stack: tuple[str, ...]) -> Pose:
+        if name in out:
+            return out[name]
+        pose, rel = raw[name]
+        if rel in ("", "__model__"):
+            result = pose
+        elif rel in raw:
+            if rel in stack:
+                reader.fail(f"link {name!r}/pose", f"relative_to forms a cycle through {rel!r}")
+            result = resolve(rel, stack + (name,)) @ pose
+        else:
+            reader.fail(f"link {name!r}/pose", f"relative_to names {rel!r}, which is not a link of this model")
+        out[name] = result
+        return result
+
+    for name in raw:
+        resolve(name, ())
+    return out
+
+
+def _read_joint(el, reader: _Reader, link_poses: dict[str, Pose], world_links: set[str]) -> FlatJoint:
+    name = el.get("name") or ""
+    where = f"joint {name!r}"
+    if not name:
+        reader.fail("joint", "a joint has no name")
+    kind = el.get("type", "")
+    if kind not in JOINT_TYPES:
+        reader.fail(where, f"type {kind!r} is not supported; use revolute, continuous, prismatic or fixed "
+                           "(model universal or ball joints as chains of revolute joints)")
+    parent = (el.findtext("parent") or "").strip()
+    child = (el.findtext("child") or "").strip()
+    if parent in world_links:
+        parent = WORLD
+    for role, link in (("parent", parent), ("child", child)):
+        if link != WORLD and link not in link_poses:
+            reader.fail(f"{where}/{role}", f"names link {link!r}, which does not exist in this model")
+    pose, rel = reader.pose(el, where)
+    if rel not in ("", child):
+        if rel in link_poses:
+            pose = link_poses[child].inverse() @ link_poses[rel] @ pose
+        elif rel == "__model__":
+            pose = link_poses[child].inverse() @ pose
+        else:
+            reader.fail(f"{where}/pose", f"relative_to names {rel!r}, which is not a link of this model")
+    dof_type = JOINT_TYPES[kind]
+    if dof_type is None:
+        return FlatJoint(name, parent, child, pose, None)
+    axis_el = el.find("axis")
+    if axis_el is None or axis_el.find("xyz") is None:
+        reader.fail(where, "has no <axis><xyz>; give the axis it moves about")
+    xyz_el = axis_el.find("xyz")
+    axis = np.array(reader.floats(xyz_el, 3, f"{where}/axis/xyz"))
+    expressed = xyz_el.get("expressed_in", "")
+    use_parent_model = (axis_el.findtext("use_parent_model_frame") or "").strip().lower() in ("true", "1")
+    joint_frame = link_poses[child] @ pose
+    if expressed == "__model__" or use_parent_model:
+        axis = joint_frame.rotation.T @ axis
+    elif expressed and expressed not in ("", name):
+        if expressed not in link_poses:
+            reader.fail(f"{where}/axis/xyz", f"expressed_in names {expressed!r}, which is not a link of this model")
+        axis = joint_frame.rotation.T @ link_poses[expressed].rotation @ axis
+    limit = axis_el.find("limit")
+    lower = reader.number(limit, "lower", -UNLIMITED, f"{where}/axis/limit")
+    upper = reader.number(limit, "upper", UNLIMITED, f"{where}/axis/limit")
+    effort = reader.number(limit, "effort", -1.0, f"{where}/axis/limit")
+    velocity = reader.number(limit, "velocity", -1.0, f"{where}/axis/limit")
+    limited = kind != "continuous" and abs(lower) < UNLIMITED and abs(upper) < UNLIMITED
+    dyn = axis_el.find("dynamics")
+    dof = Dof(name, dof_type, tuple(float(a) for a in axis),
+              lower if limited else None, upper if limited else None,
+              None if effort is None or effort < 0 else effort, None if velocity is None or velocity < 0 else velocity,
+              damping=reader.number(dyn, "damping", 0.0, f"{where}/axis/dynamics"),
+              stiffness=reader.number(dyn, "spring_stiffness", 0.0, f"{where}/axis/dynamics"),
+              spring_reference=reader.number(dyn, "spring_reference", 0.0, f"{where}/axis/dynamics"),
+              friction=reader.number(dyn, "friction", 0.0, f"{where}/axis/dynamics"))
+    return FlatJoint(name, parent, child, pose, dof)
+
+
+def _unlimit_tether(flat_joints: list[FlatJoint], flat_links: list[FlatLink], reader: _Reader) -> None:
+    """PyBullet reads lower > upper as 'no limit', and NeuroMechFly's tether (world ->
+    prismatic -> prismatic -> hinge) relies on it. Accept that on the tether chain from
+    the world through massless links only; anywhere else it is an error."""
+    by_child = {j.child: j for j in flat_joints}
+    massless = {lk.name for lk in flat_links if lk.inertial is None or lk.inertial.mass <= 0}
+    tether: set[str] = set()
+    for j in flat_joints:
+        chain, cur = [j], j
+        while cur.parent in massless and cur.parent in by_child:
+            cur = by_child[cur.parent]
+            chain.append(cur)
+        if cur.parent == WORLD:
+            tether.update(c.name for c in chain)
+    for j in flat_joints:
+        d = j.dof
+        if d is None or not d.limited or d.lower <= d.upper:
+            continue
+        if j.name in tether:
+            d.lower = d.upper = None
+        else:
+            reader.fail(f"joint {j.name!r}/axis/limit",
+                        f"lower limit {d.lower} is above upper limit {d.upper}; swap them "
+                        "(or remove both for an unlimited joint)")
