@@ -1,0 +1,70 @@
+"""The interface every engine offers the runner, and what it observes. Engines
+convert the file's units (e.g. mm-g) in and out: everything here is SI."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from scan2sim.errors import UserError
+
+
+@dataclass
+class Observation:
+    time: float
+    q: np.ndarray
+    qd: np.ndarray
+    tau: np.ndarray
+    link_pos: np.ndarray
+    """(n_links, 3) link frame origins in the world."""
+    link_quat: np.ndarray
+    """(n_links, 4) w, x, y, z."""
+    contact_normal: np.ndarray
+    """(n_links, 3) sum of contact normal forces on each link."""
+    contact_friction: np.ndarray
+    contact_point: np.ndarray
+    """(n_links, 3) normal-force-weighted mean contact point; NaN without contact."""
+    com: np.ndarray
+    ball_rotation: np.ndarray | None = None
+    ball_angular_velocity: np.ndarray | None = None
+
+    def finite(self) -> bool:
+        return bool(np.isfinite(self.q).all() and np.isfinite(self.qd).all() and np.isfinite(self.com).all())
+
+
+class DivergenceError(UserError):
+    """The simulation blew up; the log up to here is kept."""
+
+
+class Engine(Protocol):
+    name: str
+    dof_names: list[str]
+    link_names: list[str]
+    total_mass: float
+    timestep: float
+    ball: dict | None
+
+    def reset(self, q: dict[str, float] | None = None) -> None: ...
+    def set_position_targets(self, names: list[str], q: np.ndarray, qd: np.ndarray, kp: np.ndarray,
+                             kd: np.ndarray, max_force: np.ndarray) -> None: ...
+    def set_torques(self, names: list[str], tau: np.ndarray) -> None: ...
+    def step(self) -> None: ...
+    def observe(self) -> Observation: ...
+    def link_points(self, names: list[str]) -> np.ndarray: ...
+    def close(self) -> None: ...
+
+
+def ball_centre_under(tips: np.ndarray, radius: float, percentile: float = 5.0) -> np.ndarray:
+    """A ball centre such that the given leg tip positions (n, 3, over a replay)
+    just reach the ball surface in stance: centred under the tips, as high as
+    the lowest few percent of them allow, so they press in slightly."""
+    tips = np.asarray(tips, dtype=float).reshape(-1, 3)
+    xy = np.median(tips[:, :2], axis=0)
+    d2 = ((tips[:, :2] - xy) ** 2).sum(1)
+    inside = d2 < radius ** 2
+    if not inside.any():
+        raise UserError(f"the legs span more than the ball (radius {radius} m); give a larger --ball-radius")
+    heights = tips[inside, 2] - np.sqrt(radius ** 2 - d2[inside])
+    return np.array([xy[0], xy[1], float(np.percentile(heights, percentile))])

@@ -1,0 +1,317 @@
+"""PyBullet: SDF (loadSDF) and URDF (loadURDF, inertia from the file). The file may
+be in mm-g (PyBullet's contact tolerances assume bodies larger than ~2 cm); all
+values crossing this interface are SI."""
+
+from __future__ import annotations
+
+import numpy as np
+import pybullet as pb
+
+from scan2sim.errors import UserError
+from scan2sim.exporters.units import gravity
+
+from ..scene import Physics, Scene
+from ..source import ModelSource
+from .base import Observation, ball_centre_under
+
+SPHERE_HINGES = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+
+
+def _xyzw_to_wxyz(q):
+    return np.array([q[3], q[0], q[1], q[2]])
+
+
+def _quat_mul(a, b):
+    """xyzw products, to move from a CoM frame to a link frame."""
+    return pb.multiplyTransforms((0, 0, 0), a, (0, 0, 0), b)[1]
+
+
+class PyBulletEngine:
+    name = "pybullet"
+
+    def __init__(self, source: ModelSource, scene: Scene, physics: Physics):
+        self.source, self.scene, self.physics = source, scene, physics
+        self.u = u = source.units
+        self.timestep = physics.timestep
+        self.time = 0.0
+        self.c = c = pb.connect(pb.DIRECT)
+        pb.setGravity(*(gravity(u) * physics.gravity / 9.81), physicsClientId=c)
+        params = dict(fixedTimeStep=physics.timestep, numSolverIterations=physics.solver_iterations, numSubSteps=0)
+        for key, value in (("erp", physics.erp), ("globalCFM", physics.cfm), ("contactERP", physics.contact_erp),
+                           ("frictionERP", physics.friction_erp)):
+            if value is not None:
+                params[key] = value
+        pb.setPhysicsEngineParameter(**params, physicsClientId=c)
+        self.body = self._load()
+        self._index_joints()
+        self._choose_links()
+        self._disable_default_motors()
+        self.start_q = {n: 0.0 for n in self.dof_names}
+        self.ball = None
+        self.ball_body = None
+        self.ground = None
+        self._pending_projectiles = sorted(scene.projectiles, key=lambda p: p.time)
+        self._projectiles = []
+
+    # -- loading -----------------------------------------------------------------------------------------
+    def _load(self) -> int:
+        path, c = str(self.source.path), self.c
+        try:
+            if self.source.fmt == "sdf":
+                bodies = pb.loadSDF(path, physicsClientId=c)
+            else:
+                fixed = self.source.model is not None and self.source.model.base == "fixed"
+                bodies = [pb.loadURDF(path, useFixedBase=fixed, physicsClientId=c,
+                                      flags=pb.URDF_USE_INERTIA_FROM_FILE | pb.URDF_MAINTAIN_LINK_ORDER)]
+        except pb.error as e:
+            raise UserError(f"PyBullet cannot load model {self.source.given} ({e}); check it with "
+                            "'scan2sim validate'") from None
+        if not bodies:
+            raise UserError(f"PyBullet found no model in {self.source.given}")
+        return max(bodies, key=lambda b: pb.getNumJoints(b, physicsClientId=c))
+
+    def _index_joints(self):
+        b, c = self.body, self.c
+        self._link_index = {pb.getBodyInfo(b, physicsClientId=c)[0].decode(): -1}
+        dofs, self._dof_type = {}, {}
+        self._joint_limits = {}
+        for i in range(pb.getNumJoints(b, physicsClientId=c)):
+            info = pb.getJointInfo(b, i, physicsClientId=c)
+            self._link_index[info[12].decode()] = i
+            if info[2] in (pb.JOINT_REVOLUTE, pb.JOINT_PRISMATIC):
+                name = info[1].decode()
+                dofs[name] = i
+                self._dof_type[name] = "hinge" if info[2] == pb.JOINT_REVOLUTE else "slide"
+        model = self.source.model
+        if model is not None:
+            missing = [d.name for d in model.dofs if d.name not in dofs]
+            if missing:
+                raise UserError(f"{self.source.path} does not have the DoFs {', '.join(missing[:5])} its model "
+                                "describes; re-export the model")
+            names = [d.name for d in model.dofs]
+        else:
+            names = list(dofs)
+        self.dof_names = names
+        self._dof_idx = np.array([dofs[n] for n in names], dtype=int)
+        self._dof_pos_scale = np.array([1.0 if self._dof_type[n] == "hinge" else self.u.length for n in names])
+        self._dof_force_scale = np.array([self.u.torque if self._dof_type[n] == "hinge" else self.u.force
+                                          for n in names])
+        self._dof_col = {n: k for k, n in enumerate(names)}
+        world = model.world_joint if model is not None else None
+        self.tether_dofs = [d.name for d in world.dofs] if world is not None else [
+            n for n in names if "support" in n.lower()]
+
+    def _choose_links(self):
+        b, c, model = self.body, self.c, self.source.model
+        self._mass = {}
+        for name, i in self._link_index.items():
+            self._mass[name] = pb.getDynamicsInfo(b, i, physicsClientId=c)[0] / self.u.mass
+        self.total_mass = float(sum(self._mass.values()))
+        with_shape = {name for name, i in self._link_index.items()
+                      if pb.getCollisionShapeData(b, i, physicsClientId=c)}
+        if model is not None:
+            names = [lk.name for lk in model.links if lk.name in self._link_index]
+        else:
+            names = [n for n in self._link_index if self._mass[n] > 0 or n in with_shape]
+        self.link_names = names
+        self._link_idx = [self._link_index[n] for n in names]
+        self._row = {self._link_index[n]: k for k, n in enumerate(names)}
+        self._with_shape = with_shape
+        self._mass_idx = [(i, self._mass[n]) for n, i in self._link_index.items() if self._mass[n] > 0]
+        locals_ = {}
+        for n, i in self._link_index.items():
+            d = pb.getDynamicsInfo(b, i, physicsClientId=c)
+            locals_[i] = (d[3], d[4])
+        self._base_inertial = locals_[-1]
+
+    def _disable_default_motors(self):
+        n = pb.getNumJoints(self.body, physicsClientId=self.c)
+        pb.setJointMotorControlArray(self.body, list(range(n)), pb.VELOCITY_CONTROL, forces=[0.0] * n,
+                                     physicsClientId=self.c)
+
+    # -- scene -------------------------------------------------------------------------------------------
+    def build_scene(self, start_q: dict[str, float], stance_q: list[dict[str, float]] | None = None):
+        """Place the body at `start_q`, then add the ground or the ball under the legs
+        (`stance_q`: postures over a replay, to find where the tarsi reach)."""
+        self.reset(start_q)
+        scene, c, L = self.scene, self.c, self.u.length
+        contact = set(scene.contact_links) if scene.contact_links is not None else None
+        if contact is not None:
+            for name, i in self._link_index.items():
+                if name not in contact:
+                    pb.setCollisionFilterGroupMask(self.body, i, 1, 0, physicsClientId=c)
+        for a, b in scene.self_collisions:
+            for n in (a, b):
+                if n not in self._link_index:
+                    raise UserError(f"self-collision pair names link {n!r}, which the model does not have")
+            pb.setCollisionFilterPair(self.body, self.body, self._link_index[a], self._link_index[b], 1,
+                                      physicsClientId=c)
+        if scene.ball is not None:
+            self._add_ball(stance_q)
+        else:
+            self._add_ground()
+        self.reset(start_q)
+
+    def _lowest_point(self) -> float:
+        zs = [pb.getAABB(self.body, i, physicsClientId=self.c)[0][2] for n, i in self._link_index.items()
+              if n in self._with_shape]
+        return min(zs) / self.u.length if zs else 0.0
+
+    def _add_ground(self):
+        c, L = self.c, self.u.length
+        z = self._lowest_point()
+        shape = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=c)
+        self.ground = pb.createMultiBody(0, shape, basePosition=(0, 0, z * L), physicsClientId=c)
+        pb.changeDynamics(self.ground, -1, lateralFriction=self.scene.friction, physicsClientId=c)
+        self.ground_height = z
+
+    def tip_positions(self, postures: list[dict[str, float]], links: list[str]) -> np.ndarray:
+        out = []
+        for q in postures:
+            self.reset(q)
+            out.append(self.link_points(links))
+        return np.asarray(out)
+
+    def _add_ball(self, stance_q):
+        from ..legs import leg_tips
+        ball, c, u = self.scene.ball, self.c, self.u
+        if ball.position is not None:
+            centre = np.asarray(ball.position, dtype=float)
+        else:
+            tips = list(leg_tips(self.link_names).values())
+            if not tips:
+                raise UserError("cannot place the ball under the legs: no tarsal links found by name; "
+                                "give --ball-position")
+            centre = ball_centre_under(self.tip_positions(stance_q or [self.start_q], tips), ball.radius)
+        L = u.length
+        r = ball.radius * L
+        sphere = pb.createCollisionShape(pb.GEOM_SPHERE, radius=r, physicsClientId=c)
+        tiny = ball.mass * u.mass * 1e-6
+        self.ball_body = pb.createMultiBody(
+            baseMass=0, basePosition=tuple(centre * L),
+            linkMasses=[tiny, tiny, ball.mass * u.mass], linkCollisionShapeIndices=[-1, -1, sphere],
+            linkVisualShapeIndices=[-1, -1, -1], linkPositions=[(0, 0, 0)] * 3,
+            linkOrientations=[(0, 0, 0, 1)] * 3, linkInertialFramePositions=[(0, 0, 0)] * 3,
+            linkInertialFrameOrientations=[(0, 0, 0, 1)] * 3, linkParentIndices=[0, 1, 2],
+            linkJointTypes=[pb.JOINT_REVOLUTE] * 3, linkJointAxis=list(SPHERE_HINGES), physicsClientId=c)
+        inertia = 0.4 * ball.mass * u.mass * r * r
+        for i in range(3):
+            pb.changeDynamics(self.ball_body, i, lateralFriction=ball.friction, rollingFriction=0.0,
+                              spinningFriction=0.0, linearDamping=0.0, angularDamping=0.0,
+                              jointDamping=0.0, physicsClientId=c)
+        pb.changeDynamics(self.ball_body, 2, localInertiaDiagonal=(inertia,) * 3, physicsClientId=c)
+        for i in range(2):
+            pb.changeDynamics(self.ball_body, i, localInertiaDiagonal=(inertia * 1e-6,) * 3, physicsClientId=c)
+        pb.setJointMotorControlArray(self.ball_body, [0, 1, 2], pb.VELOCITY_CONTROL, forces=[0.0] * 3,
+                                     physicsClientId=c)
+        self.ball = {"radius": ball.radius, "mass": ball.mass, "friction": ball.friction,
+                     "position": [float(v) for v in centre]}
+
+    # -- control -----------------------------------------------------------------------------------------
+    def reset(self, q: dict[str, float] | None = None):
+        q = self.start_q if q is None else q
+        for name, k in self._dof_col.items():
+            pb.resetJointState(self.body, int(self._dof_idx[k]), q.get(name, 0.0) * self._dof_pos_scale[k], 0.0,
+                               physicsClientId=self.c)
+        if self.ball_body is not None:
+            for i in range(3):
+                pb.resetJointState(self.ball_body, i, 0.0, 0.0, physicsClientId=self.c)
+
+    def columns(self, names: list[str]) -> np.ndarray:
+        return np.array([self._dof_col[n] for n in names], dtype=int)
+
+    def set_position_targets(self, cols, q, qd, kp, kd, max_force):
+        """PyBullet's own PD (POSITION_CONTROL): kp, kd are its positionGain / velocityGain."""
+        s = self._dof_pos_scale[cols]
+        pb.setJointMotorControlArray(
+            self.body, self._dof_idx[cols].tolist(), pb.POSITION_CONTROL, targetPositions=(q * s).tolist(),
+            targetVelocities=(qd * s).tolist(), positionGains=list(kp), velocityGains=list(kd),
+            forces=(np.asarray(max_force) * self._dof_force_scale[cols]).tolist(), physicsClientId=self.c)
+
+    def set_torques(self, cols, tau):
+        idx = self._dof_idx[cols].tolist()
+        pb.setJointMotorControlArray(self.body, idx, pb.VELOCITY_CONTROL, forces=[0.0] * len(idx),
+                                     physicsClientId=self.c)
+        pb.setJointMotorControlArray(self.body, idx, pb.TORQUE_CONTROL,
+                                     forces=(np.asarray(tau) * self._dof_force_scale[cols]).tolist(),
+                                     physicsClientId=self.c)
+
+    def step(self):
+        self._throw_projectiles()
+        pb.stepSimulation(physicsClientId=self.c)
+        self.time += self.timestep
+
+    def _throw_projectiles(self):
+        c, L = self.c, self.u.length
+        while self._pending_projectiles and self._pending_projectiles[0].time <= self.time + 1e-12:
+            p = self._pending_projectiles.pop(0)
+            d = np.asarray(p.direction, dtype=float)
+            d /= np.linalg.norm(d)
+            start = self._com() - d * p.distance
+            shape = pb.createCollisionShape(pb.GEOM_SPHERE, radius=p.radius * L, physicsClientId=c)
+            body = pb.createMultiBody(p.mass * self.u.mass, shape, basePosition=tuple(start * L), physicsClientId=c)
+            pb.resetBaseVelocity(body, tuple(d * p.speed * L), physicsClientId=c)
+            self._projectiles.append(body)
+
+    # -- observation -------------------------------------------------------------------------------------
+    def _link_frames(self, idx: list[int]):
+        pos, quat = np.zeros((len(idx), 3)), np.zeros((len(idx), 4))
+        non_base = [i for i in idx if i >= 0]
+        states = dict(zip(non_base, pb.getLinkStates(self.body, non_base, computeForwardKinematics=1,
+                                                     physicsClientId=self.c))) if non_base else {}
+        for k, i in enumerate(idx):
+            if i < 0:
+                p, o = pb.getBasePositionAndOrientation(self.body, physicsClientId=self.c)
+                inv = pb.invertTransform(*self._base_inertial)
+                p, o = pb.multiplyTransforms(p, o, *inv)
+            else:
+                p, o = states[i][4], states[i][5]
+            pos[k], quat[k] = p, _xyzw_to_wxyz(o)
+        return pos / self.u.length, quat
+
+    def link_points(self, names: list[str]) -> np.ndarray:
+        return self._link_frames([self._link_index[n] for n in names])[0]
+
+    def _com(self) -> np.ndarray:
+        acc = np.zeros(3)
+        idx = [i for i, _ in self._mass_idx if i >= 0]
+        states = dict(zip(idx, pb.getLinkStates(self.body, idx, computeForwardKinematics=1, physicsClientId=self.c)))
+        for i, m in self._mass_idx:
+            p = pb.getBasePositionAndOrientation(self.body, physicsClientId=self.c)[0] if i < 0 else states[i][0]
+            acc += m * np.asarray(p)
+        return acc / max(self.total_mass, 1e-300) / self.u.length
+
+    def observe(self) -> Observation:
+        c, b, u = self.c, self.body, self.u
+        states = pb.getJointStates(b, self._dof_idx.tolist(), physicsClientId=c)
+        q = np.array([s[0] for s in states]) / self._dof_pos_scale
+        qd = np.array([s[1] for s in states]) / self._dof_pos_scale
+        tau = np.array([s[3] for s in states]) / self._dof_force_scale
+        pos, quat = self._link_frames(self._link_idx)
+        n = len(self.link_names)
+        fn, ff, pt, w = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n)
+        for cp in pb.getContactPoints(bodyA=b, physicsClientId=c):
+            for link, sign, at in ((cp[3], 1.0, cp[5]), (cp[4] if cp[2] == b else None, -1.0, cp[6])):
+                row = self._row.get(link) if link is not None else None
+                if row is None:
+                    continue
+                normal = sign * cp[9] * np.asarray(cp[7])
+                fric = sign * (cp[10] * np.asarray(cp[11]) + cp[12] * np.asarray(cp[13]))
+                fn[row] += normal
+                ff[row] += fric
+                pt[row] += cp[9] * np.asarray(at)
+                w[row] += cp[9]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            pt = np.where(w[:, None] > 0, pt / w[:, None], np.nan)
+        obs = Observation(self.time, q, qd, tau, pos, quat, fn / u.force, ff / u.force, pt / u.length, self._com())
+        if self.ball_body is not None:
+            bs = pb.getJointStates(self.ball_body, [0, 1, 2], physicsClientId=c)
+            obs.ball_rotation = np.array([s[0] for s in bs])
+            obs.ball_angular_velocity = np.asarray(
+                pb.getLinkState(self.ball_body, 2, computeLinkVelocity=1, physicsClientId=c)[7])
+        return obs
+
+    def close(self):
+        if self.c is not None:
+            pb.disconnect(self.c)
+            self.c = None

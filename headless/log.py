@@ -1,0 +1,228 @@
+"""The run log (run.h5): one HDF5 file per simulation, every quantity in SI.
+
+Steps are buffered in memory and appended to chunked, resizable datasets every
+`flush_every` steps; after the data is on disk the root attribute `n_complete`
+is raised and the file flushed again, so a run killed at any moment leaves a
+file whose first `n_complete` steps are whole. `read_log` truncates to it.
+Layout: docs/log-format.md."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from scan2sim import __version__
+from scan2sim.errors import UserError
+
+FORMAT = "scan2sim-run"
+FORMAT_VERSION = 1
+CHUNK_STEPS = 256
+
+STEP_FIELDS = {
+    # name -> shape per step, as a function of (n_dofs, n_links)
+    "times": lambda nd, nl: (),
+    "joints/position": lambda nd, nl: (nd,),
+    "joints/velocity": lambda nd, nl: (nd,),
+    "joints/torque": lambda nd, nl: (nd,),
+    "links/position": lambda nd, nl: (nl, 3),
+    "links/quaternion": lambda nd, nl: (nl, 4),
+    "contacts/normal_force": lambda nd, nl: (nl, 3),
+    "contacts/friction_force": lambda nd, nl: (nl, 3),
+    "contacts/point": lambda nd, nl: (nl, 3),
+    "com": lambda nd, nl: (3,),
+}
+BALL_FIELDS = {"ball/rotation": (3,), "ball/angular_velocity": (3,)}
+
+
+@dataclass
+class Header:
+    engine: str
+    timestep: float
+    model: str
+    dof_names: list[str]
+    link_names: list[str]
+    controller: dict
+    scene: dict
+    physics: dict
+    model_file: str = ""
+    total_mass: float = 0.0
+    ball: dict | None = None
+    """radius, mass, position (SI) when the scene has a treadmill ball."""
+    controller_state: dict[str, int] = field(default_factory=dict)
+    """Controller state name -> width of its per-step vector."""
+
+
+class LogWriter:
+    """Append steps with `append(obs, controller_state)`; `close(status, message)`."""
+
+    def __init__(self, path: str | Path, header: Header, flush_every: int = 100):
+        self.path = Path(path)
+        self.header = header
+        self.flush_every = max(1, int(flush_every))
+        self.n_complete = 0
+        nd, nl = len(header.dof_names), len(header.link_names)
+        self._shapes = {k: f(nd, nl) for k, f in STEP_FIELDS.items()}
+        if header.ball is not None:
+            self._shapes.update(BALL_FIELDS)
+        for k, w in header.controller_state.items():
+            self._shapes[f"controller/{k}"] = (w,)
+        self._buffer: dict[str, list] = {k: [] for k in self._shapes}
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = h5py.File(self.path, "w")
+        self._create()
+
+    def _create(self):
+        f, h = self._file, self.header
+        a = f.attrs
+        a["format"] = FORMAT
+        a["format_version"] = FORMAT_VERSION
+        a["scan2sim_version"] = __version__
+        a["engine"] = h.engine
+        a["timestep"] = float(h.timestep)
+        a["units"] = "SI"
+        a["model"] = h.model
+        a["model_file"] = h.model_file
+        a["total_mass"] = float(h.total_mass)
+        a["controller"] = json.dumps(h.controller, sort_keys=True)
+        a["scene"] = json.dumps(h.scene, sort_keys=True)
+        a["physics"] = json.dumps(h.physics, sort_keys=True)
+        a["status"] = "running"
+        a["message"] = ""
+        a["n_complete"] = 0
+        text = h5py.string_dtype()
+        f.create_dataset("joints/names", data=np.array(h.dof_names, dtype=object), dtype=text)
+        f.create_dataset("links/names", data=np.array(h.link_names, dtype=object), dtype=text)
+        if h.ball is not None:
+            g = f.require_group("ball")
+            for k, v in h.ball.items():
+                g.attrs[k] = v
+        for k, shape in self._shapes.items():
+            f.create_dataset(k, shape=(0, *shape), maxshape=(None, *shape), dtype="f8",
+                             chunks=(CHUNK_STEPS, *shape), fillvalue=np.nan)
+        f["times"].attrs["unit"] = "s"
+        for k, unit in (("joints/position", "rad or m"), ("joints/velocity", "rad/s or m/s"),
+                        ("joints/torque", "N m or N"), ("links/position", "m"), ("contacts/normal_force", "N"),
+                        ("contacts/friction_force", "N"), ("contacts/point", "m"), ("com", "m")):
+            f[k].attrs["unit"] = unit
+        f.flush()
+
+    def append(self, obs, controller_state: dict | None = None):
+        b = self._buffer
+        b["times"].append(obs.time)
+        b["joints/position"].append(obs.q)
+        b["joints/velocity"].append(obs.qd)
+        b["joints/torque"].append(obs.tau)
+        b["links/position"].append(obs.link_pos)
+        b["links/quaternion"].append(obs.link_quat)
+        b["contacts/normal_force"].append(obs.contact_normal)
+        b["contacts/friction_force"].append(obs.contact_friction)
+        b["contacts/point"].append(obs.contact_point)
+        b["com"].append(obs.com)
+        if "ball/rotation" in b:
+            b["ball/rotation"].append(obs.ball_rotation)
+            b["ball/angular_velocity"].append(obs.ball_angular_velocity)
+        for k in self.header.controller_state:
+            b[f"controller/{k}"].append((controller_state or {}).get(k, np.nan))
+        if len(b["times"]) >= self.flush_every:
+            self.flush()
+
+    def flush(self):
+        n_new = len(self._buffer["times"])
+        if n_new == 0 or self._file is None:
+            return
+        f = self._file
+        n = self.n_complete
+        for k, rows in self._buffer.items():
+            d = f[k]
+            d.resize(n + n_new, axis=0)
+            d[n:n + n_new] = np.asarray(rows, dtype=float).reshape((n_new, *self._shapes[k]))
+            rows.clear()
+        # Data first, then the count: a kill between the two only loses the newest block.
+        f.flush()
+        self.n_complete = n + n_new
+        f.attrs["n_complete"] = self.n_complete
+        f.flush()
+
+    def close(self, status: str = "finished", message: str = ""):
+        if self._file is None:
+            return
+        self.flush()
+        self._file.attrs["status"] = status
+        self._file.attrs["message"] = message
+        self._file.close()
+        self._file = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is not None:
+            self.close("error", str(exc))
+        else:
+            self.close()
+
+
+@dataclass
+class RunLog:
+    """A log read back: `attrs` (metadata, JSON decoded), `data` (name -> array, truncated
+    to the complete steps)."""
+
+    path: Path
+    attrs: dict
+    data: dict[str, np.ndarray]
+    dof_names: list[str]
+    link_names: list[str]
+
+    @property
+    def times(self) -> np.ndarray:
+        return self.data["times"]
+
+    @property
+    def n_steps(self) -> int:
+        return len(self.times)
+
+    def joint(self, name: str, what: str = "position") -> np.ndarray:
+        return self.data[f"joints/{what}"][:, self.dof_names.index(name)]
+
+    def link_index(self, name: str) -> int:
+        return self.link_names.index(name)
+
+
+def read_log(path: str | Path) -> RunLog:
+    """Read a run log, keeping the steps up to the last complete flush."""
+    path = Path(path)
+    if not path.exists():
+        raise UserError(f"{path} does not exist; give the run.h5 that 'scan2sim simulate' wrote")
+    try:
+        f = h5py.File(path, "r")
+    except OSError as e:
+        raise UserError(f"{path} is not a readable HDF5 file ({e}); it may be damaged beyond its last flush") from None
+    with f:
+        if f.attrs.get("format") != FORMAT:
+            raise UserError(f"{path} is not a scan2sim run log (no format={FORMAT!r} attribute)")
+        attrs = {}
+        for k, v in f.attrs.items():
+            if isinstance(v, bytes):
+                v = v.decode()
+            if k in ("controller", "scene", "physics"):
+                v = json.loads(v)
+            elif isinstance(v, np.generic):
+                v = v.item()
+            attrs[k] = v
+        n = int(attrs["n_complete"])
+        data: dict[str, np.ndarray] = {}
+
+        def visit(name, obj):
+            if isinstance(obj, h5py.Dataset) and not name.endswith("names"):
+                data[name] = obj[:n]
+
+        f.visititems(visit)
+        if "ball" in f:
+            attrs["ball"] = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in f["ball"].attrs.items()}
+        dofs = [s.decode() if isinstance(s, bytes) else s for s in f["joints/names"][:]]
+        links = [s.decode() if isinstance(s, bytes) else s for s in f["links/names"][:]]
+    return RunLog(path, attrs, data, dofs, links)
