@@ -133,8 +133,17 @@ def _write_joint(model_el, j: FlatJoint) -> None:
     _sub(dyn, "spring_stiffness", _num(d.stiffness))
 
 
-def sdf_tree(model: Model, units: Units = SI) -> etree._ElementTree:
-    """The SDF document for a model already expressed in `units` with final mesh URIs."""
+FLAVORS = ("standard", "pybullet")
+
+
+def sdf_tree(model: Model, units: Units = SI, flavor: str = "standard") -> etree._ElementTree:
+    """The SDF document for a model already expressed in `units` with final mesh URIs.
+
+    A tethered or fixed model's joint to the world names the parent `world`, as
+    SDFormat says. PyBullet cannot load that; the "pybullet" flavour adds a massless
+    link called world instead (NeuroMechFly's way), which libsdformat refuses."""
+    if flavor not in FLAVORS:
+        raise ModelError(f"unknown SDF flavour {flavor!r}; use one of {', '.join(FLAVORS)}")
     flat_links, flat_joints = expand(model.links, model.joints)
     meta = Meta(units=units, joint_dofs=joint_groups(model), model_name=model.name,
                 dummy_links=[lk.name for lk in flat_links if lk.dummy],
@@ -142,6 +151,9 @@ def sdf_tree(model: Model, units: Units = SI) -> etree._ElementTree:
     root = etree.Element("sdf", version=SDF_VERSION, nsmap={"scan2sim": NAMESPACE})
     model_el = _sub(root, "model", name=model.name)
     _sub(model_el, f"{{{NAMESPACE}}}meta", meta.to_json())
+    if flavor == "pybullet" and model.world_joint is not None:
+        anchor = _sub(model_el, "link", name=WORLD)
+        _sub(anchor, "pose", _vec((0.0,) * 6))
     for lk in flat_links:
         _write_link(model_el, lk)
     for j in flat_joints:
@@ -149,14 +161,14 @@ def sdf_tree(model: Model, units: Units = SI) -> etree._ElementTree:
     return etree.ElementTree(root)
 
 
-def write_sdf(model: Model, path: str | Path, units: Units = SI) -> Path:
+def write_sdf(model: Model, path: str | Path, units: Units = SI, flavor: str = "standard") -> Path:
     """Write `model` (SI) as SDF in `units`, meshes copied into meshes/ beside it."""
     path = Path(path)
     check_model(model)
     m = copy.deepcopy(to_units(model, units))
     with staged_output(path) as stage:
         relative_meshes(m, copy_meshes(m, stage))
-        sdf_tree(m, units).write(str(stage / path.name), xml_declaration=True, encoding="utf-8", pretty_print=True)
+        sdf_tree(m, units, flavor).write(str(stage / path.name), xml_declaration=True, encoding="utf-8", pretty_print=True)
         write_muscles_sidecar(m, stage, path.name)
     return path
 
