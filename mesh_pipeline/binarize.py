@@ -1,0 +1,108 @@
+"""Grey scan -> body mask: global threshold (value or Otsu), a second threshold
+inside its own box (thin wings are dimmer than cuticle), closing, hole filling
+per slice and in 3D, and removal of small components."""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+from tqdm import tqdm
+
+from scan2sim.errors import UserError
+
+Box = tuple[tuple[int, int], tuple[int, int], tuple[int, int]]
+"""(z0, z1), (y0, y1), (x0, x1) in voxels of the volume as read."""
+
+
+@dataclass(frozen=True)
+class BinarizeOptions:
+    threshold: float | str = "otsu"
+    second_threshold: float | None = None
+    second_box: Box | None = None
+    closing: int = 0
+    """Radius in voxels of the closing ball; 0 = none."""
+    fill_holes: bool = True
+    min_component: int = 64
+    """Components smaller than this many voxels are dropped."""
+    keep_largest: int = 0
+    """Keep only the k largest components (0: keep all above min_component)."""
+
+
+def otsu(data: np.ndarray) -> float:
+    from skimage.filters import threshold_otsu
+    step = max(1, int(round((data.size / 4e6) ** (1 / 3))))
+    return float(threshold_otsu(np.asarray(data[::step, ::step, ::step])))
+
+
+def threshold_value(data: np.ndarray, threshold: float | str) -> float:
+    return otsu(data) if threshold == "otsu" else float(threshold)
+
+
+def parse_box(text: str) -> Box:
+    """`z0:z1,y0:y1,x0:x1`."""
+    try:
+        parts = [tuple(int(v) for v in p.split(":")) for p in text.split(",")]
+        if len(parts) != 3 or any(len(p) != 2 or p[0] >= p[1] for p in parts):
+            raise ValueError
+    except ValueError:
+        raise UserError(f"--second-box: cannot read {text!r}; write z0:z1,y0:y1,x0:x1 in voxels") from None
+    return tuple(parts)  # type: ignore[return-value]
+
+
+def threshold_map(shape, t1: float, t2: float | None, box: Box | None):
+    """The threshold at each voxel, as a function applied to a z slab (no full-size array)."""
+    def for_slab(z0: int, z1: int) -> np.ndarray | float:
+        if t2 is None or box is None:
+            return t1
+        t = np.full((z1 - z0, shape[1], shape[2]), t1, dtype=np.float32)
+        (bz0, bz1), (by0, by1), (bx0, bx1) = box
+        a, b = max(bz0, z0), min(bz1, z1)
+        if a < b:
+            t[a - z0:b - z0, by0:by1, bx0:bx1] = t2
+        return t
+    return for_slab
+
+
+def binarize(data: np.ndarray, opts: BinarizeOptions = BinarizeOptions(), where: str = "volume") -> np.ndarray:
+    """Boolean mask (z, y, x) of the body. Raises UserError for a threshold that keeps nothing."""
+    t1 = threshold_value(data, opts.threshold)
+    tmap = threshold_map(data.shape, t1, opts.second_threshold, opts.second_box)
+    mask = np.empty(data.shape, dtype=bool)
+    step = 64
+    for z0 in range(0, data.shape[0], step):
+        z1 = min(z0 + step, data.shape[0])
+        mask[z0:z1] = np.asarray(data[z0:z1]) >= tmap(z0, z1)
+    if not mask.any():
+        lo, hi = float(np.min(data)), float(np.max(data))
+        raise UserError(f"{where}: threshold {t1:g} keeps no voxel (values range {lo:g} to {hi:g}); "
+                        "lower --threshold or use --threshold otsu")
+    if mask.all():
+        raise UserError(f"{where}: threshold {t1:g} keeps every voxel; raise --threshold")
+    return clean_mask(mask, opts)
+
+
+def clean_mask(mask: np.ndarray, opts: BinarizeOptions) -> np.ndarray:
+    import cc3d
+    import fill_voids
+    if opts.closing > 0:
+        r = opts.closing
+        ball = np.linalg.norm(np.mgrid[-r:r + 1, -r:r + 1, -r:r + 1], axis=0) <= r
+        # Pad so the closing does not glue the body to the volume's border.
+        padded = np.pad(mask, r)
+        mask = ndimage.binary_closing(padded, structure=ball)[r:-r, r:-r, r:-r]
+    if opts.fill_holes:
+        for z in tqdm(range(mask.shape[0]), desc="fill holes (slices)", unit="slice", file=sys.stderr,
+                      disable=mask.shape[0] < 200):
+            if mask[z].any():
+                mask[z] = ndimage.binary_fill_holes(mask[z])
+        mask = fill_voids.fill(mask, in_place=True)
+    if opts.keep_largest > 0:
+        mask = cc3d.largest_k(mask, k=opts.keep_largest, connectivity=26) > 0
+    if opts.min_component > 1:
+        mask = cc3d.dust(mask, threshold=opts.min_component, connectivity=26, in_place=True)
+    if not mask.any():
+        raise UserError(f"every component is smaller than {opts.min_component} voxels; lower --min-component")
+    return mask.astype(bool, copy=False)

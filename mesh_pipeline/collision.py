@@ -1,0 +1,85 @@
+"""Collision shapes per part, in the link frame: the mesh itself, its convex hull,
+a fitted capsule, box or sphere, or a convex decomposition (V-HACD through trimesh,
+when its backend is installed)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from scan2sim.errors import UserError
+from scan2sim.exporters.model import Box, Capsule, Collision, Mesh, Sphere
+from scan2sim.exporters.transforms import Pose
+
+KINDS = ("mesh", "hull", "capsule", "box", "sphere", "vhacd")
+
+
+def _principal(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
+    """Centroid and principal axes (columns, longest spread first) of the vertices."""
+    v = mesh.vertices
+    c = v.mean(0)
+    _, vecs = np.linalg.eigh(np.cov((v - c).T))
+    axes = vecs[:, ::-1]
+    if np.linalg.det(axes) < 0:
+        axes[:, 2] = -axes[:, 2]
+    return c, axes
+
+
+def fit_capsule(mesh: trimesh.Trimesh) -> tuple[Capsule, Pose]:
+    """A capsule along the principal axis holding most of the cross-section."""
+    c, axes = _principal(mesh)
+    local = (mesh.vertices - c) @ axes
+    radial = np.linalg.norm(local[:, 1:], axis=1)
+    radius = float(np.percentile(radial, 90))
+    lo, hi = local[:, 0].min(), local[:, 0].max()
+    length = max(0.0, float(hi - lo) - 2 * radius)
+    mid = c + axes[:, 0] * (lo + hi) / 2
+    # Capsule axis is local z: map z to the principal axis.
+    rot = np.column_stack([axes[:, 1], axes[:, 2], axes[:, 0]])
+    m = np.eye(4)
+    m[:3, :3], m[:3, 3] = rot, mid
+    return Capsule(radius, length), Pose.from_matrix(m)
+
+
+def fit_box(mesh: trimesh.Trimesh) -> tuple[Box, Pose]:
+    obb = mesh.bounding_box_oriented
+    return Box(tuple(float(v) for v in obb.primitive.extents)), Pose.from_matrix(obb.primitive.transform)
+
+
+def fit_sphere(mesh: trimesh.Trimesh) -> tuple[Sphere, Pose]:
+    """The sphere of the same volume at the centre of mass."""
+    r = float((3 * mesh.volume / (4 * np.pi)) ** (1 / 3))
+    return Sphere(r), Pose(tuple(mesh.center_mass))
+
+
+def collisions_for(name: str, mesh_link: trimesh.Trimesh, kind: str, out_dir: Path,
+                   visual_path: str) -> list[Collision]:
+    """Collision elements for one part; `mesh_link` is already in the link frame."""
+    if kind == "mesh":
+        return [Collision(f"{name}_collision", Mesh(visual_path))]
+    if kind == "hull":
+        path = out_dir / f"{name}_hull.stl"
+        mesh_link.convex_hull.export(path)
+        return [Collision(f"{name}_collision", Mesh(str(path.resolve())))]
+    if kind in ("capsule", "box", "sphere"):
+        shape, pose = {"capsule": fit_capsule, "box": fit_box, "sphere": fit_sphere}[kind](mesh_link)
+        return [Collision(f"{name}_collision", shape, pose)]
+    if kind == "vhacd":
+        try:
+            pieces = trimesh.decomposition.convex_decomposition(mesh_link)
+        except (ImportError, ValueError, NotImplementedError) as e:
+            print(f"scan2sim: V-HACD is not available ({e}); part {name!r} uses its convex hull instead "
+                  "(pip install vhacdx to enable it)", file=sys.stderr)
+            return collisions_for(name, mesh_link, "hull", out_dir, visual_path)
+        pieces = pieces if isinstance(pieces, list) else [pieces]
+        out = []
+        for i, piece in enumerate(pieces):
+            piece = piece if isinstance(piece, trimesh.Trimesh) else trimesh.Trimesh(**piece)
+            path = out_dir / f"{name}_vhacd{i}.stl"
+            piece.export(path)
+            out.append(Collision(f"{name}_collision{i}", Mesh(str(path.resolve()))))
+        return out
+    raise UserError(f"unknown collision shape {kind!r}; use one of {', '.join(KINDS)}")

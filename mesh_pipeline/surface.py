@@ -1,0 +1,179 @@
+"""Marching cubes (Lewiner, scikit-image) over overlapping z slabs in parallel
+processes, stitched exactly; per-label surfaces sharing their boundaries.
+
+Slabs share one voxel plane. Every cube belongs to exactly one slab, so faces are
+never duplicated; vertices on a shared plane are computed by both slabs from the
+same two voxel values and welded by their (identical) coordinates. The result is
+one whole-volume call's surface up to vertex order."""
+
+from __future__ import annotations
+
+import multiprocessing
+import sys
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+import trimesh
+from tqdm import tqdm
+
+from scan2sim.errors import UserError
+
+# Fork children inherit the arrays here instead of receiving pickled copies.
+_SHARED: dict = {}
+
+
+def _pool(workers: int) -> ProcessPoolExecutor:
+    return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("fork"))
+
+
+def _mc(block: np.ndarray, level: float) -> tuple[np.ndarray, np.ndarray]:
+    from skimage.measure import marching_cubes
+    if not (block.min() < level < block.max()):
+        return np.empty((0, 3)), np.empty((0, 3), dtype=np.int64)
+    verts, faces, _, _ = marching_cubes(block, level=level, method="lewiner")
+    return verts.astype(np.float64), faces.astype(np.int64)
+
+
+def _slab_job(z0: int, z1: int):
+    field, level = _SHARED["field"], _SHARED["level"]
+    block = np.asarray(field[z0:z1 + 1], dtype=np.float32)
+    verts, faces = _mc(block, level)
+    verts[:, 0] += z0
+    return verts, faces
+
+
+def slab_bounds(nz: int, slabs: int) -> list[tuple[int, int]]:
+    """[(z0, z1)] cube ranges: slab k holds voxel planes z0..z1 inclusive, neighbours share z1."""
+    slabs = max(1, min(slabs, nz - 1))
+    edges = np.linspace(0, nz - 1, slabs + 1).round().astype(int)
+    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+
+
+def weld(parts: list[tuple[np.ndarray, np.ndarray]], planes: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    """Concatenate slab meshes and merge vertices lying on the shared planes."""
+    verts = np.concatenate([p[0] for p in parts]) if parts else np.empty((0, 3))
+    offsets = np.cumsum([0] + [len(p[0]) for p in parts])
+    faces = np.concatenate([p[1] + o for p, o in zip(parts, offsets[:-1])]) if parts else np.empty((0, 3), int)
+    if len(verts) == 0:
+        return verts, faces
+    on_plane = np.isin(verts[:, 0], np.asarray(planes, dtype=float))
+    idx = np.nonzero(on_plane)[0]
+    remap = np.arange(len(verts))
+    if len(idx):
+        _, first, inverse = np.unique(verts[idx], axis=0, return_index=True, return_inverse=True)
+        remap[idx] = idx[first][inverse.ravel()]
+    faces = remap[faces]
+    used = np.zeros(len(verts), bool)
+    used[faces.ravel()] = True
+    new_index = np.cumsum(used) - 1
+    return verts[used], new_index[faces]
+
+
+def marching_cubes_chunked(field: np.ndarray, level: float, slabs: int = 2, workers: int = 2,
+                           progress: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (z, y, x in voxel units, float64) and faces, as skimage's Lewiner gives."""
+    bounds = slab_bounds(field.shape[0], slabs)
+    _SHARED.update(field=field, level=level)
+    try:
+        if workers <= 1 or len(bounds) == 1:
+            parts = [_slab_job(a, b) for a, b in tqdm(bounds, desc="marching cubes", unit="slab",
+                                                      file=sys.stderr, disable=not progress)]
+        else:
+            with _pool(workers) as pool:
+                futures = [pool.submit(_slab_job, a, b) for a, b in bounds]
+                parts = [f.result() for f in tqdm(futures, desc="marching cubes", unit="slab",
+                                                   file=sys.stderr, disable=not progress)]
+    finally:
+        _SHARED.clear()
+    return weld(parts, [a for a, _ in bounds[1:]])
+
+
+def to_trimesh(verts: np.ndarray, faces: np.ndarray, spacing, offset=(0, 0, 0)) -> trimesh.Trimesh:
+    """Voxel-index (z, y, x) vertices -> a mesh in metres (x, y, z), outward normals.
+    Reversing the axes mirrors the surface, so the winding is reversed too."""
+    xyz = (verts + np.asarray(offset, float))[:, ::-1] * np.asarray(spacing, float)[::-1]
+    mesh = trimesh.Trimesh(xyz, faces[:, ::-1], process=False)
+    if len(mesh.faces) and mesh.volume < 0:
+        mesh.invert()
+    return mesh
+
+
+def signed_field(data: np.ndarray, mask: np.ndarray, threshold) -> np.ndarray:
+    """A float field, level 0, positive exactly inside `mask`: the grey values keep
+    the sub-voxel surface position where they agree with the mask, and the mask
+    decides wherever closing or hole filling changed the answer."""
+    eps = np.float32(1e-3)
+    out = np.empty(data.shape, np.float32)
+    step = 64
+    for z0 in range(0, data.shape[0], step):
+        z1 = min(z0 + step, data.shape[0])
+        g = np.asarray(data[z0:z1], np.float32) - np.asarray(threshold(z0, z1), np.float32)
+        m = mask[z0:z1]
+        out[z0:z1] = np.where(m, np.maximum(g, eps), np.minimum(g, -eps))
+    return out
+
+
+def mask_field(mask: np.ndarray) -> np.ndarray:
+    """The level-0 field of a mask without grey values: surfaces halfway between voxel centres."""
+    return np.where(mask, np.float32(0.5), np.float32(-0.5))
+
+
+def nearest_labels(labels: np.ndarray, mask: np.ndarray, reach: int = 3) -> np.ndarray:
+    """Every voxel within `reach` of the body gets the label of the nearest labelled
+    body voxel (so grey-value partial volumes outside belong to a part)."""
+    from scipy import ndimage
+    lab = np.where(mask, labels, 0)
+    if not lab.any():
+        raise UserError("the label volume has no segment inside the body mask; check the labels match the scan")
+    dist, idx = ndimage.distance_transform_edt(lab == 0, return_indices=True)
+    out = lab[tuple(idx)]
+    out[dist > reach] = 0
+    return out
+
+
+def _part_job(k: int, box: tuple[slice, slice, slice]):
+    field, lab = _SHARED["field"], _SHARED["labels"]
+    f = field[box]
+    inside_other = (lab[box] != k) & (f > 0)
+    # Mirroring the field in a neighbour part puts the shared face exactly halfway,
+    # seen the same from both sides (t_k + t_j = 1), so adjacent parts meet without gap or overlap.
+    fk = np.where(inside_other, -f, f)
+    fk = np.pad(fk, 1, constant_values=-1.0)
+    verts, faces = _mc(fk, 0.0)
+    verts += np.array([s.start for s in box], float) - 1.0
+    return k, verts, faces
+
+
+def part_surfaces(field: np.ndarray, labels: np.ndarray, names: dict[int, str], spacing,
+                  workers: int = 2, progress: bool = True) -> dict[str, trimesh.Trimesh]:
+    """One surface per label id in `names` (level 0 of `field`, split where labels meet)."""
+    from scipy import ndimage
+    present = ndimage.find_objects(np.where(field > 0, labels, 0).astype(np.int32))
+    jobs = []
+    for k, name in sorted(names.items()):
+        if k <= 0 or k > len(present) or present[k - 1] is None:
+            raise UserError(f"part {name!r} (label {k}) has no voxel in the body; "
+                            "remove it from the names table or check the threshold")
+        box = tuple(slice(max(0, s.start - 2), min(n, s.stop + 2)) for s, n in zip(present[k - 1], field.shape))
+        jobs.append((k, box))
+    _SHARED.update(field=field, labels=labels)
+    out: dict[str, trimesh.Trimesh] = {}
+    try:
+        bar = tqdm(total=len(jobs), desc="part surfaces", unit="part", file=sys.stderr, disable=not progress)
+        if workers <= 1:
+            results = (_part_job(k, b) for k, b in jobs)
+            for k, v, f in results:
+                out[names[k]] = to_trimesh(v, f, spacing)
+                bar.update()
+        else:
+            with _pool(workers) as pool:
+                for k, v, f in (fut.result() for fut in [pool.submit(_part_job, k, b) for k, b in jobs]):
+                    out[names[k]] = to_trimesh(v, f, spacing)
+                    bar.update()
+        bar.close()
+    finally:
+        _SHARED.clear()
+    for name, m in out.items():
+        if len(m.faces) == 0:
+            raise UserError(f"part {name!r} has no surface at this threshold; check its label and the threshold")
+    return out

@@ -1,0 +1,334 @@
+"""Reading volumes: a folder of TIFF slices, a multi-page TIFF, .npy/.npz, NRRD,
+NIfTI and DICOM series, 8/16-bit signed or unsigned, with a region of interest.
+Arrays are (z, y, x); voxel sizes are metres (z, y, x). Slice folders are read
+slice by slice into the region only, and .npy and uncompressed TIFF are
+memory-mapped, so a volume larger than memory can still be cropped."""
+
+from __future__ import annotations
+
+import csv
+import json
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from scan2sim.errors import UserError
+
+from .units import unit_factor
+
+Spacing = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class ROI:
+    """Slice range [z0, z1) and crop box [y0, y1) x [x0, x1); None means the whole axis."""
+
+    z: tuple[int | None, int | None] = (None, None)
+    y: tuple[int | None, int | None] = (None, None)
+    x: tuple[int | None, int | None] = (None, None)
+
+    @property
+    def slices(self) -> tuple[slice, slice, slice]:
+        return slice(*self.z), slice(*self.y), slice(*self.x)
+
+    @classmethod
+    def parse(cls, slices: str | None, crop: str | None) -> "ROI":
+        """`--slices 10:200`, `--crop y0:y1,x0:x1` (empty ends allowed)."""
+        def rng(text: str, what: str) -> tuple[int | None, int | None]:
+            m = re.fullmatch(r"\s*(-?\d*)\s*:\s*(-?\d*)\s*", text)
+            if not m:
+                raise UserError(f"{what}: cannot read {text!r}; write START:STOP in voxels, e.g. 10:200")
+            return tuple(int(v) if v else None for v in m.groups())  # type: ignore[return-value]
+        z = rng(slices, "--slices") if slices else (None, None)
+        y = x = (None, None)
+        if crop:
+            parts = crop.split(",")
+            if len(parts) != 2:
+                raise UserError(f"--crop: {crop!r} needs two ranges y0:y1,x0:x1")
+            y, x = rng(parts[0], "--crop"), rng(parts[1], "--crop")
+        return cls(z, y, x)
+
+
+@dataclass
+class Volume:
+    data: np.ndarray
+    """(z, y, x), any integer or float dtype; may be a memory map."""
+    spacing: Spacing | None
+    """Voxel size (z, y, x) in metres; None when the file does not say."""
+    source: str
+    kind: str = "grey"
+    """'grey' (a scan) or 'labels' (integer segment ids, 0 = background)."""
+    names: dict[int, str] = field(default_factory=dict)
+    """Segment id -> part name, for label volumes."""
+
+
+TIFF_SUFFIXES = (".tif", ".tiff")
+
+
+def _natural_key(p: Path):
+    return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", p.name)]
+
+
+def _check_dtype(arr: np.ndarray, where: str) -> None:
+    if not (np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)):
+        raise UserError(f"{where}: voxel type {arr.dtype} is not a number; save the scan as 8/16-bit integers or floats")
+
+
+def _tiff_spacing(tif) -> Spacing | None:
+    """Voxel size from ImageJ metadata (spacing, unit) and the resolution tags."""
+    try:
+        ij = tif.imagej_metadata or {}
+        page = tif.pages[0]
+        unit = ij.get("unit")
+        xres = page.tags.get("XResolution")
+        yres = page.tags.get("YResolution")
+        if not unit or xres is None or yres is None:
+            return None
+        f = unit_factor(str(unit))
+        sx = xres.value[1] / xres.value[0] * f
+        sy = yres.value[1] / yres.value[0] * f
+        sz = float(ij.get("spacing", sx / f)) * f
+        return (sz, sy, sx)
+    except (UserError, ZeroDivisionError, KeyError, AttributeError, TypeError):
+        return None
+
+
+def _read_slice_folder(folder: Path, roi: ROI) -> Volume:
+    import tifffile
+    files = sorted((p for p in folder.iterdir() if p.suffix.lower() in TIFF_SUFFIXES), key=_natural_key)
+    if not files:
+        raise UserError(f"{folder}: no .tif/.tiff slices in this folder; point INPUT at the slice folder or a stack file")
+    chosen = files[slice(*roi.z)]
+    if not chosen:
+        raise UserError(f"{folder}: --slices {roi.z[0]}:{roi.z[1]} selects none of its {len(files)} slices")
+    out = None
+    spacing = None
+    for k, path in enumerate(tqdm(chosen, desc="read slices", unit="slice", file=__import__("sys").stderr,
+                                  disable=len(chosen) < 50)):
+        try:
+            with tifffile.TiffFile(path) as tif:
+                img = tif.asarray()
+                if k == 0:
+                    spacing = _tiff_spacing(tif)
+        except Exception as e:  # tifffile raises many types for a broken file
+            raise UserError(f"{path}: cannot read this slice ({type(e).__name__}: {e}); "
+                            "replace or remove it, or leave it out with --slices") from None
+        if img.ndim != 2:
+            raise UserError(f"{path}: a slice must be a 2-D image, this one has shape {img.shape}")
+        if out is None:
+            first_shape, first = img.shape, path
+            _check_dtype(img, str(path))
+            crop = img[roi.slices[1], roi.slices[2]]
+            out = np.empty((len(chosen), *crop.shape), dtype=img.dtype)
+        elif img.shape != first_shape:
+            raise UserError(f"{path}: slice is {img.shape[1]}x{img.shape[0]} pixels but {first.name} is "
+                            f"{first_shape[1]}x{first_shape[0]}; all slices of a stack must have the same size")
+        elif img.dtype != out.dtype:
+            raise UserError(f"{path}: slice is {img.dtype} but {first.name} is {out.dtype}; "
+                            "all slices of a stack must have the same bit depth")
+        out[k] = img[roi.slices[1], roi.slices[2]]
+    return Volume(out, spacing, str(folder))
+
+
+def _read_tiff_stack(path: Path, roi: ROI) -> Volume:
+    import tifffile
+    try:
+        with tifffile.TiffFile(path) as tif:
+            spacing = _tiff_spacing(tif)
+            try:
+                data = tifffile.memmap(path, mode="r")
+            except (ValueError, OSError):
+                data = tif.asarray()
+    except UserError:
+        raise
+    except Exception as e:
+        raise UserError(f"{path}: cannot read this TIFF ({type(e).__name__}: {e})") from None
+    data = np.squeeze(data)
+    if data.ndim == 2:
+        data = data[None]
+    if data.ndim != 3:
+        raise UserError(f"{path}: expected a 3-D stack (z, y, x), got shape {data.shape}; "
+                        "save a single-channel stack")
+    return Volume(data[roi.slices], spacing, str(path))
+
+
+def _read_npy(path: Path, roi: ROI) -> Volume:
+    try:
+        if path.suffix.lower() == ".npy":
+            data = np.load(path, mmap_mode="r", allow_pickle=False)
+            return Volume(_as3d(data, path)[roi.slices], None, str(path))
+        with np.load(path, allow_pickle=False) as z:
+            keys = list(z.keys())
+            kind = "labels" if "labels" in keys else "grey"
+            key = next((k for k in ("labels", "volume", "scan", "data") if k in keys), None)
+            if key is None:
+                raise UserError(f"{path}: holds {keys}; name the array 'volume' (a scan) or 'labels' (segment ids)")
+            data = _as3d(z[key], path)[roi.slices]
+            spacing = tuple(float(v) for v in z["spacing"]) if "spacing" in keys else None
+            names = json.loads(str(z["names"])) if "names" in keys else {}
+    except UserError:
+        raise
+    except Exception as e:
+        raise UserError(f"{path}: cannot read this NumPy file ({type(e).__name__}: {e})") from None
+    return Volume(np.ascontiguousarray(data), spacing, str(path), kind, {int(k): v for k, v in names.items()})
+
+
+def _as3d(data: np.ndarray, path: Path) -> np.ndarray:
+    if data.ndim != 3:
+        raise UserError(f"{path}: expected a 3-D array (z, y, x), got shape {data.shape}")
+    _check_dtype(data, str(path))
+    return data
+
+
+def _read_nrrd(path: Path, roi: ROI) -> Volume:
+    import nrrd
+    try:
+        data, header = nrrd.read(str(path), index_order="C")
+    except Exception as e:
+        raise UserError(f"{path}: cannot read this NRRD ({type(e).__name__}: {e})") from None
+    data = _as3d(np.squeeze(data), path)
+    spacing = None
+    f = 1e-3  # NRRD from medical tools is in mm unless it says otherwise
+    units = header.get("space units")
+    if units is not None and len(units) and units[0]:
+        f = unit_factor(str(units[0]))
+    if "space directions" in header and header["space directions"] is not None:
+        d = np.asarray([r for r in header["space directions"] if r is not None and np.all(np.isfinite(r))], float)
+        if d.shape == (3, 3):
+            spacing = tuple(float(v) * f for v in np.linalg.norm(d, axis=1)[::-1])
+    elif "spacings" in header:
+        spacing = tuple(float(v) * f for v in header["spacings"][::-1])
+    return Volume(data[roi.slices], spacing, str(path))
+
+
+def _read_nifti(path: Path, roi: ROI) -> Volume:
+    import nibabel
+    try:
+        img = nibabel.load(str(path))
+        data = np.asanyarray(img.dataobj)
+    except Exception as e:
+        raise UserError(f"{path}: cannot read this NIfTI ({type(e).__name__}: {e})") from None
+    data = _as3d(np.squeeze(data), path).transpose(2, 1, 0)
+    zooms = img.header.get_zooms()[:3]
+    space_unit = img.header.get_xyzt_units()[0] or "mm"
+    f = {"meter": 1.0, "mm": 1e-3, "micron": 1e-6}.get(space_unit, 1e-3)
+    return Volume(data[roi.slices], tuple(float(v) * f for v in zooms[::-1]), str(path))
+
+
+def _read_dicom(folder: Path, roi: ROI) -> Volume:
+    import pydicom
+    files = sorted(p for p in folder.iterdir() if p.is_file() and not p.name.startswith("."))
+    slices = []
+    for p in tqdm(files, desc="read DICOM", unit="file", file=__import__("sys").stderr, disable=len(files) < 50):
+        try:
+            ds = pydicom.dcmread(str(p))
+            pixels = ds.pixel_array
+        except Exception as e:
+            raise UserError(f"{p}: cannot read this DICOM slice ({type(e).__name__}: {e}); remove it from the series") from None
+        pos = getattr(ds, "ImagePositionPatient", None)
+        key = float(pos[2]) if pos is not None else float(getattr(ds, "InstanceNumber", len(slices)))
+        slope = float(getattr(ds, "RescaleSlope", 1.0))
+        intercept = float(getattr(ds, "RescaleIntercept", 0.0))
+        slices.append((key, ds, pixels, slope, intercept))
+    slices.sort(key=lambda t: t[0])
+    shapes = {s[2].shape for s in slices}
+    if len(shapes) > 1:
+        raise UserError(f"{folder}: DICOM slices have different sizes {sorted(shapes)}; keep one series per folder")
+    stack = np.stack([s[2] for s in slices])
+    if any(s[3] != 1.0 or s[4] != 0.0 for s in slices):
+        # Hounsfield units: apply the rescale, which needs a signed type.
+        hu = np.stack([s[2].astype(np.float32) * s[3] + s[4] for s in slices])
+        stack = hu.astype(np.int16) if np.all(np.mod(hu, 1) == 0) and hu.min() >= -32768 and hu.max() < 32768 else hu
+    ds0 = slices[0][1]
+    spacing = None
+    if hasattr(ds0, "PixelSpacing"):
+        dy, dx = (float(v) * 1e-3 for v in ds0.PixelSpacing)
+        if len(slices) > 1 and slices[0][0] != slices[1][0]:
+            dz = abs(slices[1][0] - slices[0][0]) * 1e-3
+        else:
+            dz = float(getattr(ds0, "SliceThickness", dy * 1e3)) * 1e-3
+        spacing = (dz, dy, dx)
+    return Volume(stack[roi.slices], spacing, str(folder))
+
+
+def _is_dicom_folder(folder: Path) -> bool:
+    for p in folder.iterdir():
+        if p.is_file():
+            if p.suffix.lower() == ".dcm":
+                return True
+            try:
+                with open(p, "rb") as f:
+                    head = f.read(132)
+                if head[128:132] == b"DICM":
+                    return True
+            except OSError:
+                pass
+    return False
+
+
+def read_volume(path: str | Path, roi: ROI = ROI(), spacing: Spacing | None = None,
+                kind: str | None = None, names: dict[int, str] | None = None) -> Volume:
+    """Read a scan or label volume. A given `spacing` overrides the file's; a volume
+    without one is an error (meshes must be in metres)."""
+    path = Path(path)
+    if not path.exists():
+        raise UserError(f"{path} does not exist; give a slice folder or a .tif/.npy/.npz/.nrrd/.nii/DICOM input")
+    name = path.name.lower()
+    if path.is_dir():
+        if any(p.suffix.lower() in TIFF_SUFFIXES for p in path.iterdir()):
+            vol = _read_slice_folder(path, roi)
+        elif _is_dicom_folder(path):
+            vol = _read_dicom(path, roi)
+        else:
+            raise UserError(f"{path}: no TIFF slices or DICOM files in this folder")
+    elif name.endswith(TIFF_SUFFIXES):
+        vol = _read_tiff_stack(path, roi)
+    elif name.endswith((".npy", ".npz")):
+        vol = _read_npy(path, roi)
+    elif name.endswith((".nrrd", ".nhdr")):
+        vol = _read_nrrd(path, roi)
+    elif name.endswith((".nii", ".nii.gz")):
+        vol = _read_nifti(path, roi)
+    elif name.endswith(".dcm"):
+        vol = _read_dicom(path.parent, roi)
+    else:
+        raise UserError(f"{path}: unknown volume format; use a TIFF slice folder, .tif, .npy, .npz, .nrrd, .nii or DICOM")
+    if vol.data.size == 0:
+        raise UserError(f"{path}: the region of interest is empty (shape {vol.data.shape}); check --slices and --crop")
+    if spacing is not None:
+        vol.spacing = tuple(float(v) for v in spacing)  # type: ignore[assignment]
+    if vol.spacing is None:
+        raise UserError(f"{path}: the file does not record its voxel size; pass --voxel-size, e.g. --voxel-size 3.27683um")
+    if kind:
+        vol.kind = kind
+    if names:
+        vol.names = dict(names)
+    if vol.kind == "labels" and not np.issubdtype(vol.data.dtype, np.integer):
+        raise UserError(f"{path}: a label volume must hold integer segment ids, not {vol.data.dtype}")
+    return vol
+
+
+def read_names(path: str | Path) -> dict[int, str]:
+    """A names table: JSON {"1": "Thorax", ...} or CSV/TSV lines `id,name`."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise UserError(f"cannot read the names table {path}: {e.strerror}") from None
+    try:
+        if path.suffix.lower() == ".json":
+            raw = json.loads(text)
+            items = raw.items() if isinstance(raw, dict) else [(r["id"], r["name"]) for r in raw]
+        else:
+            dialect = "excel-tab" if "\t" in text else "excel"
+            items = [(r[0], r[1]) for r in csv.reader(text.splitlines(), dialect=dialect)
+                     if len(r) >= 2 and r[0].strip().lstrip("-").isdigit()]
+        names = {int(k): str(v).strip() for k, v in items}
+    except (ValueError, KeyError, TypeError) as e:
+        raise UserError(f"{path}: cannot read the names table ({e}); write JSON {{\"1\": \"Thorax\"}} or CSV id,name") from None
+    if len(set(names.values())) != len(names):
+        raise UserError(f"{path}: two segment ids share a name; part names must be unique")
+    return names
