@@ -21,7 +21,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "analyze": ("scan2sim.headless.cli", "gait diagram, torques, forces and stability plots from a log"),
     "sweep": ("scan2sim.headless.cli", "run a grid of simulations on local processes or Dask"),
     "render": ("scan2sim.headless.cli", "render a log in Blender with force arrows and centre of mass"),
-    "demo": ("scan2sim.headless.cli", "run the whole chain on the embedded synthetic scan"),
+    "demo": ("scan2sim.demo", "run the whole chain on the embedded synthetic scan"),
     "addon": ("scan2sim.blender_addon.cli", "build the Blender extension zip"),
 }
 
@@ -40,7 +40,8 @@ def _module_commands(verb: str):
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    parser = argparse.ArgumentParser(prog="scan2sim", description=__doc__.split("\n")[0].strip("`: "))
+    parser = argparse.ArgumentParser(prog="scan2sim", description="From a microCT scan to a rigged, simulated, "
+                                     "rendered body. Run 'scan2sim VERB --help' for a verb's options.")
     parser.add_argument("--version", action="version", version=f"scan2sim {__version__}")
     sub = parser.add_subparsers(dest="verb", metavar="VERB")
     for verb, (_, text) in VERBS.items():

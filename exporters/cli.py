@@ -1,0 +1,83 @@
+"""`scan2sim convert` and `scan2sim validate`."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .checks import model_problems
+from .formats import FORMATS, format_of, read_model, write_model
+from .model import ModelError
+from .units import UNITS, units_named
+
+
+def _add_read_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--from", dest="src_format", choices=FORMATS, help="input format (default: from the extension)")
+    p.add_argument("--input-units", choices=list(UNITS),
+                   help="units the input is written in, for files that do not say (NeuroMechFly's SDF: mm-g); "
+                        "default: what the file records, else si")
+    p.add_argument("--model-dir", type=Path,
+                   help="folder mesh paths must stay inside (default: the input file's folder)")
+    p.add_argument("--allow-outside-paths", action="store_true",
+                   help="accept mesh paths that leave the model folder (only for files you trust)")
+
+
+def _read(args) -> object:
+    units = units_named(args.input_units) if args.input_units else None
+    return read_model(args.input, args.src_format, units=units, allow_outside_paths=args.allow_outside_paths,
+                      model_dir=args.model_dir)
+
+
+def add_convert_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("input", type=Path, help="model.json (or its folder), .sdf, .xml (MJCF) or .urdf")
+    p.add_argument("output", type=Path, help="output file (.sdf, .xml, .urdf) or model folder / model.json")
+    p.add_argument("--to", dest="dst_format", choices=FORMATS, help="output format (default: from the extension)")
+    p.add_argument("--units", default="si", choices=list(UNITS),
+                   help="units to write (mm-g: lengths in mm, masses in g, for PyBullet at insect scale)")
+    p.add_argument("--sdf-flavor", default="standard", choices=["standard", "pybullet"],
+                   help="pybullet: anchor a tethered model to a massless 'world' link, which PyBullet needs "
+                        "and libsdformat refuses")
+    _add_read_options(p)
+
+
+def run_convert(args) -> int:
+    model = _read(args)
+    problems = model_problems(model)
+    if problems:
+        raise ModelError(problems, source=str(args.input))
+    fmt = format_of(args.output, args.dst_format)
+    if args.sdf_flavor != "standard" and fmt != "sdf":
+        raise ModelError("--sdf-flavor applies to SDF output only")
+    if fmt == "sdf":
+        from .sdf import write_sdf
+        out = write_sdf(model, args.output, units=units_named(args.units), flavor=args.sdf_flavor)
+    else:
+        out = write_model(model, args.output, fmt, units=units_named(args.units))
+    print(f"wrote {out} ({len(model.links)} links, {len(model.joints)} joints, {len(model.dofs)} DoFs, "
+          f"{args.units})")
+    return 0
+
+
+def add_validate_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("input", type=Path, help="model.json (or its folder), .sdf, .xml (MJCF) or .urdf")
+    _add_read_options(p)
+
+
+def run_validate(args) -> int:
+    model = _read(args)
+    problems = model_problems(model)
+    if problems:
+        print(f"{args.input}: {len(problems)} problem(s):", file=sys.stderr)
+        for where, message in problems:
+            print(f"  {where}: {message}" if where else f"  {message}", file=sys.stderr)
+        return 1
+    print(f"{args.input}: ok — {len(model.links)} links, {len(model.joints)} joints, {len(model.dofs)} DoFs, "
+          f"{model.base} base, total mass {model.total_mass():.6g} kg")
+    return 0
+
+
+COMMANDS = {
+    "convert": (add_convert_arguments, run_convert),
+    "validate": (add_validate_arguments, run_validate),
+}

@@ -1,0 +1,114 @@
+"""`scan2sim convert` and `validate` from the command line, on good and hostile input."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from scan2sim.exporters.model_json import write_model_json
+
+
+def scan2sim(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "scan2sim.cli", *map(str, args)], capture_output=True, text=True,
+                          cwd=cwd)
+
+
+def test_help_lists_the_verbs():
+    r = scan2sim("--help")
+    assert r.returncode == 0
+    for verb in ("convert", "validate", "mesh", "build", "simulate", "render"):
+        assert verb in r.stdout
+
+
+@pytest.fixture()
+def model_dir(sample, tmp_path):
+    return write_model_json(sample, tmp_path / "model").parent
+
+
+@pytest.mark.parametrize("ext", ["sdf", "xml", "urdf"])
+def test_convert_json_to_each_format_and_back(model_dir, tmp_path, ext):
+    out = tmp_path / "out" / f"sample.{ext}"
+    r = scan2sim("convert", model_dir, out, "--units", "mm-g")
+    assert r.returncode == 0, r.stderr
+    assert out.is_file() and (out.parent / "meshes" / "Thorax.stl").is_file()
+    back = tmp_path / "back"
+    r = scan2sim("convert", out, back)
+    assert r.returncode == 0, r.stderr
+    r = scan2sim("validate", back)
+    assert r.returncode == 0 and "ok" in r.stdout, r.stdout + r.stderr
+
+
+XXE = """<?xml version="1.0"?>
+<!DOCTYPE sdf [<!ENTITY xxe SYSTEM "file:///etc/passwd">]>
+<sdf version="1.7"><model name="&xxe;"><link name="a"/></model></sdf>"""
+
+LAUGHS = """<?xml version="1.0"?>
+<!DOCTYPE lolz [<!ENTITY lol "lol"><!ENTITY lol2 "&lol;&lol;&lol;&lol;&lol;&lol;&lol;&lol;&lol;&lol;">
+<!ENTITY lol3 "&lol2;&lol2;&lol2;&lol2;&lol2;&lol2;&lol2;&lol2;&lol2;&lol2;">]>
+<sdf version="1.7"><model name="&lol3;"><link name="a"/></model></sdf>"""
+
+INERTIAL = "<inertial><mass>{m}</mass><inertia><ixx>1</ixx><iyy>1</iyy><izz>1</izz></inertia></inertial>"
+
+
+def _two_links(joint: str, mass: float = 1.0, mesh: str = "") -> str:
+    geo = f"<visual name='v'><geometry><mesh><uri>{mesh}</uri></mesh></geometry></visual>" if mesh else ""
+    return (f"<sdf version='1.7'><model name='m'><link name='a'>{INERTIAL.format(m=mass)}{geo}</link>"
+            f"<link name='b'>{INERTIAL.format(m=1)}</link>{joint}</model></sdf>")
+
+
+HINGE = "<joint name='j' type='revolute'><parent>{p}</parent><child>{c}</child><axis><xyz>0 0 1</xyz>{lim}</axis></joint>"
+
+HOSTILE = {
+    "xxe": (XXE, "DOCTYPE"),
+    "billion_laughs": (LAUGHS, "DOCTYPE"),
+    "escaping_mesh": (_two_links(HINGE.format(p="a", c="b", lim=""), mesh="../../etc/passwd.stl"),
+                      "leaves the model directory"),
+    "missing_link": (_two_links(HINGE.format(p="a", c="nowhere", lim="")), "'nowhere', which does not exist"),
+    "cycle": (_two_links(HINGE.format(p="a", c="b", lim="") +
+                         HINGE.replace("'j'", "'k'").format(p="b", c="a", lim="")), "cycle"),
+    "zero_mass": (_two_links(HINGE.format(p="a", c="b", lim=""), mass=0.0), "mass: must be > 0"),
+    "lower_above_upper": (_two_links(HINGE.format(p="a", c="b",
+                                                  lim="<limit><lower>2</lower><upper>1</upper></limit>")),
+                          "lower limit 2.0 is above upper limit 1.0"),
+    "not_xml": ("<sdf><model name='m'>", "not well-formed"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(HOSTILE))
+def test_hostile_input_gets_one_clear_error_and_no_output(tmp_path, case):
+    text, expected = HOSTILE[case]
+    src = tmp_path / "in" / "bad.sdf"
+    src.parent.mkdir()
+    src.write_text(text)
+    out = tmp_path / "out"
+    for target in (out / "bad.xml", out / "bad.urdf", out / "bad.sdf", out / "model"):
+        r = scan2sim("convert", src, target)
+        assert r.returncode == 2, (case, target, r.stdout, r.stderr)
+        assert expected in r.stderr, (case, r.stderr)
+        assert r.stderr.startswith("scan2sim convert: error:"), r.stderr
+        assert "Traceback" not in r.stderr
+    assert not out.exists() or not any(out.rglob("*")), f"{case}: output was written"
+    r = scan2sim("validate", src)
+    assert r.returncode != 0 and expected in r.stderr
+
+
+def test_model_json_reports_every_problem_with_its_path(model_dir, tmp_path):
+    data = json.loads((model_dir / "model.json").read_text())
+    data["links"][3]["inertial"]["mass"] = 0
+    data["joints"][0]["dofs"][0]["axis"] = "up"
+    (model_dir / "model.json").write_text(json.dumps(data))
+    r = scan2sim("validate", model_dir)
+    assert r.returncode == 2
+    assert "links[3].inertial.mass: must be > 0" in r.stderr
+    assert "joints[0].dofs[0].axis" in r.stderr
+
+
+def test_existing_output_survives_a_failed_convert(model_dir, tmp_path):
+    out = tmp_path / "out" / "model.xml"
+    assert scan2sim("convert", model_dir, out).returncode == 0
+    before = out.read_bytes()
+    bad = tmp_path / "bad.sdf"
+    bad.write_text(HOSTILE["cycle"][0])
+    assert scan2sim("convert", bad, out).returncode == 2
+    assert out.read_bytes() == before
