@@ -1,0 +1,101 @@
+"""`scan2sim build`: part meshes + rig spec -> model directory (model.json +
+meshes/, model.sdf, model.xml), all or nothing."""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from scan2sim.errors import UserError
+from scan2sim.exporters.checks import check_model
+from scan2sim.exporters.model import Link, Material, Mesh, Model, Visual
+from scan2sim.exporters.transforms import Pose
+
+from .collision import collisions_for
+from .inertials import body_inertial, in_link_frame, part_densities
+from .pipeline import Summary
+from .repair import is_closed
+from .rig import RigSpec, bone_axis, check_tree, closest_approach, contact_centre, frame_along, load_rig, make_joint
+from .staging import staged_dir
+
+CUTICLE = Material("cuticle", (0.55, 0.35, 0.2, 1.0))
+
+
+def load_parts(parts_dir: str | Path) -> dict[str, trimesh.Trimesh]:
+    parts_dir = Path(parts_dir)
+    summary = Summary.read(parts_dir)
+    out = {}
+    for p in summary.parts:
+        path = parts_dir / p.file
+        try:
+            mesh = trimesh.load(path, force="mesh")
+        except Exception as e:
+            raise UserError(f"{path}: cannot read part {p.name!r} ({type(e).__name__}: {e})") from None
+        if not is_closed(mesh):
+            raise UserError(f"{path}: part {p.name!r} is not watertight; re-run scan2sim mesh")
+        out[p.name] = mesh
+    return out
+
+
+def link_frames(spec: RigSpec, meshes: dict[str, trimesh.Trimesh]) -> dict[str, np.ndarray]:
+    """4x4 link frame per part (model frame): the root at its centre of mass, the
+    others at their joint centre along their bone axis."""
+    frames = {spec.root: np.eye(4)}
+    frames[spec.root][:3, 3] = meshes[spec.root].center_mass
+    for name, p in spec.parts.items():
+        child, parent = meshes[name], meshes[p.parent]
+        centre = p.centre
+        if centre is None:
+            centre = contact_centre(child, parent)
+            if centre is None:
+                centre = closest_approach(child, parent)
+        frames[name] = frame_along(bone_axis(child, centre), centre)
+    return frames
+
+
+def build_model(parts: dict[str, trimesh.Trimesh], spec: RigSpec, mesh_dir: Path, collision: str | None = None) -> Model:
+    check_tree(spec, set(parts))
+    densities = part_densities({n: float(m.volume) for n, m in parts.items()}, spec.density, spec.masses, spec.groups)
+    frames = link_frames(spec, parts)
+    kind = collision or spec.collision
+    links = []
+    order = [spec.root] + [n for n in parts if n != spec.root]
+    for name in order:
+        pose = Pose.from_matrix(frames[name])
+        local = parts[name].copy()
+        local.apply_transform(np.linalg.inv(frames[name]))
+        path = mesh_dir / f"{name}.stl"
+        local.export(path)
+        visual = Visual(f"{name}_visual", Mesh(str(path.resolve())), material=CUTICLE)
+        inertial = in_link_frame(body_inertial(parts[name], densities[name]), pose)
+        links.append(Link(name, pose, inertial, [visual], collisions_for(name, local, kind, mesh_dir, str(path.resolve()))))
+    joints = [make_joint(spec.parts[n], spec.defaults) for n in order[1:]]
+    model = Model(spec.name, links, joints, [], {"generator": "scan2sim.mesh_pipeline", "rig": spec.source})
+    return check_model(model)
+
+
+def build_model_dir(parts_dir: str | Path, rig: str | Path, out: str | Path, collision: str | None = None,
+                    force: bool = False, formats=("sdf", "mjcf"), units: str = "mm-g") -> Model:
+    """SDF and MJCF are written in `units` (default mm-g: engines' tolerances
+    assume bodies over a few cm and a fly weighs 1 mg); model.json is SI."""
+    from scan2sim.exporters.formats import write_model
+    from scan2sim.exporters.model_json import write_model_json
+    from scan2sim.exporters.units import units_named
+    u = units_named(units)
+    spec = load_rig(rig)
+    parts = load_parts(parts_dir)
+    with tempfile.TemporaryDirectory(prefix="scan2sim-build-") as tmp, staged_dir(out, force=force) as stage:
+        model = build_model(parts, spec, Path(tmp), collision)
+        write_model_json(model, stage)
+        for fmt, name in (("sdf", "model.sdf"), ("mjcf", "model.xml")):
+            if fmt not in formats:
+                continue
+            try:
+                write_model(model, stage / name, fmt=fmt, units=u)
+            except ImportError as e:
+                print(f"scan2sim build: {name} not written: the {fmt} writer is not available ({e})", file=sys.stderr)
+    return model

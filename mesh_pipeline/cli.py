@@ -1,0 +1,118 @@
+"""`scan2sim sample`, `scan2sim mesh`, `scan2sim build`."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from scan2sim.errors import UserError
+
+
+def _sample_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", required=True, help="folder to write (scan/, labels.npz, names.json, rig.yaml, truth.json)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--stack", choices=("slices", "tiff"), default="slices",
+                   help="a folder of TIFF slices (default) or one multi-page scan.tif")
+    p.add_argument("--force", action="store_true", help="replace --out if it exists")
+
+
+def _sample_run(args) -> int:
+    from pathlib import Path
+
+    from .synthetic import THRESHOLD, WING_THRESHOLD, write_sample
+    out = Path(args.out)
+    if out.exists() and not args.force:
+        raise UserError(f"{out} already exists; remove it or pass --force to replace it")
+    write_sample(out, args.seed, args.stack)
+    import json
+    truth = json.loads((out / "truth.json").read_text())
+    box = ",".join(f"{a}:{b}" for a, b in truth["wing_box_zyx"])
+    scan = out / ("scan" if args.stack == "slices" else "scan.tif")
+    print(f"wrote {out}: {len(truth['parts'])} parts, {truth['total_mass_kg'] * 1e6:.4f} mg at "
+          f"{truth['density']:g} kg/m^3\nnext:\n  scan2sim mesh {scan} --threshold {THRESHOLD} "
+          f"--second-threshold {WING_THRESHOLD} --second-box {box} --labels {out / 'labels.npz'} --out parts/\n"
+          f"  scan2sim build parts/ --rig {out / 'rig.yaml'} --out model/")
+    return 0
+
+
+def _mesh_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("input", help="TIFF slice folder, .tif stack, .npy/.npz, .nrrd, .nii(.gz) or DICOM folder")
+    p.add_argument("--out", required=True, help="parts folder to write (one STL per part + summary.json)")
+    p.add_argument("--voxel-size", help="e.g. 3.27683um, or z,y,x: 1.5mm,0.957mm,0.957mm (default: from the file)")
+    p.add_argument("--threshold", default="otsu", help="grey value of the body surface, or 'otsu' (default)")
+    p.add_argument("--second-threshold", type=float, help="threshold for a thin structure inside --second-box")
+    p.add_argument("--second-box", help="z0:z1,y0:y1,x0:x1 (voxels) where --second-threshold applies")
+    p.add_argument("--closing", type=int, default=0, help="closing radius in voxels (default 0)")
+    p.add_argument("--no-fill-holes", action="store_true", help="do not fill holes (per slice and in 3D)")
+    p.add_argument("--min-component", type=int, default=64, help="drop components below this many voxels")
+    p.add_argument("--keep-largest", type=int, default=0, help="keep only the k largest components of the mask")
+    p.add_argument("--label-volume", action="store_true", help="INPUT is a label volume (segment ids), not a scan")
+    p.add_argument("--labels", help="a label volume matching the scan that splits the body into parts")
+    p.add_argument("--names", help="names table for the labels (JSON {\"1\": \"Thorax\"} or CSV id,name)")
+    p.add_argument("--rig", help="rig spec whose 'cuts' split parts by planes")
+    p.add_argument("--symmetrize", choices=("R", "L"), help="mirror this side onto the other (RF... -> LF...)")
+    p.add_argument("--sagittal-centre", type=float, help="midline y index for --symmetrize (default: the body's)")
+    p.add_argument("--slices", help="slice range START:STOP")
+    p.add_argument("--crop", help="crop box y0:y1,x0:x1 (voxels)")
+    p.add_argument("--smooth", type=int, default=0, help="Taubin smoothing iterations (volume kept)")
+    p.add_argument("--decimate", type=float, default=0.25, help="keep this fraction of faces (default 0.25; 1 = none)")
+    p.add_argument("--faces", type=int, help="decimate each part to about this many faces instead")
+    p.add_argument("--keep-components", type=int, default=1, help="components kept per part (0 = all)")
+    p.add_argument("--density", type=float, default=1000.0, help="kg/m^3 for the summary masses (default water)")
+    p.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    p.add_argument("--force", action="store_true", help="replace --out if it exists")
+
+
+def _mesh_run(args) -> int:
+    from .binarize import BinarizeOptions, parse_box
+    from .pipeline import MeshOptions, mesh_volume, summary_table
+    from .rig import load_rig
+    from .segment import Cut
+    from .units import parse_voxel_size
+    from .volume import ROI
+    t = args.threshold
+    if t != "otsu":
+        try:
+            t = float(t)
+        except ValueError:
+            raise UserError(f"--threshold: {t!r} is neither a number nor 'otsu'") from None
+    if (args.second_threshold is None) != (args.second_box is None):
+        raise UserError("--second-threshold and --second-box go together")
+    cuts = ()
+    if args.rig:
+        cuts = tuple(Cut.from_spec(c, i) for i, c in enumerate(load_rig(args.rig).cuts))
+    opts = MeshOptions(
+        binarize=BinarizeOptions(t, args.second_threshold, parse_box(args.second_box) if args.second_box else None,
+                                 args.closing, not args.no_fill_holes, args.min_component, args.keep_largest),
+        labels=args.labels, names=args.names, symmetrize=args.symmetrize, sagittal_centre=args.sagittal_centre,
+        cuts=cuts, keep_components=args.keep_components, smooth=args.smooth,
+        decimate_ratio=None if args.faces else args.decimate, decimate_faces=args.faces, density=args.density,
+        workers=max(1, args.workers))
+    summary = mesh_volume(args.input, args.out, opts, ROI.parse(args.slices, args.crop),
+                          parse_voxel_size(args.voxel_size) if args.voxel_size else None,
+                          "labels" if args.label_volume else None, force=args.force)
+    print(summary_table(summary))
+    print(f"wrote {len(summary.parts)} parts to {args.out}")
+    return 0
+
+
+def _build_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("parts", help="parts folder written by scan2sim mesh")
+    p.add_argument("--rig", required=True, help="rig spec (YAML)")
+    p.add_argument("--out", required=True, help="model directory to write (model.json, meshes/, model.sdf, model.xml)")
+    p.add_argument("--collision", choices=("mesh", "hull", "capsule", "box", "sphere", "vhacd"),
+                   help="collision shape per part (default: the rig spec's, else mesh)")
+    p.add_argument("--units", choices=("mm-g", "si"), default="mm-g",
+                   help="units of model.sdf and model.xml (default mm-g; model.json is always SI)")
+    p.add_argument("--force", action="store_true", help="replace --out if it exists")
+
+
+def _build_run(args) -> int:
+    from .build import build_model_dir
+    model = build_model_dir(args.parts, args.rig, args.out, args.collision, args.force, units=args.units)
+    print(f"wrote {args.out}: {len(model.links)} links, {len(model.joints)} joints, {len(model.dofs)} DoFs, "
+          f"{model.total_mass() * 1e6:.4f} mg")
+    return 0
+
+
+COMMANDS = {"sample": (_sample_args, _sample_run), "mesh": (_mesh_args, _mesh_run), "build": (_build_args, _build_run)}

@@ -1,0 +1,218 @@
+"""`scan2sim mesh`: volume -> binarize -> (symmetrize, cut) -> surfaces -> clean ->
+smooth -> decimate -> repair -> mass, one watertight STL per part in metres plus
+summary.json, written all or nothing."""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import trimesh
+from tqdm import tqdm
+
+from scan2sim.errors import UserError
+
+from . import surface
+from .binarize import BinarizeOptions, binarize, threshold_map, threshold_value
+from .clean import keep_components, taubin_smooth
+from .decimate import decimate, surface_error
+from .inertials import WATER
+from .repair import repair
+from .segment import Cut, apply_cuts, symmetrize
+from .staging import staged_dir
+from .volume import ROI, Volume, read_names, read_volume
+
+SUMMARY = "summary.json"
+
+
+@dataclass(frozen=True)
+class MeshOptions:
+    binarize: BinarizeOptions = BinarizeOptions()
+    labels: str | None = None
+    """A label volume matching the scan (same shape before the ROI), splitting the body into parts."""
+    names: str | None = None
+    symmetrize: str | None = None
+    """'R' or 'L': the side to keep and mirror; None = no mirroring."""
+    sagittal_centre: float | None = None
+    cuts: tuple[Cut, ...] = ()
+    keep_components: int = 1
+    smooth: int = 0
+    decimate_ratio: float | None = 0.25
+    decimate_faces: int | None = None
+    density: float = WATER
+    workers: int = 2
+    slabs: int = 4
+    error_samples: int = 500
+
+
+@dataclass
+class PartSummary:
+    name: str
+    file: str
+    faces: int
+    faces_before: int
+    volume_m3: float
+    mass_kg: float
+    watertight: bool
+    hausdorff_m: float
+    mean_error_m: float
+    label: int | None = None
+
+
+@dataclass
+class Summary:
+    source: str
+    voxel_size_m: list[float]
+    shape_zyx: list[int]
+    density: float
+    threshold: float | None
+    parts: list[PartSummary] = field(default_factory=list)
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self), indent=1) + "\n"
+
+    @classmethod
+    def read(cls, folder: str | Path) -> "Summary":
+        path = Path(folder) / SUMMARY
+        try:
+            d = json.loads(path.read_text())
+            parts = [PartSummary(**p) for p in d.pop("parts")]
+            return cls(**d, parts=parts)
+        except (OSError, ValueError, TypeError, KeyError) as e:
+            raise UserError(f"{path}: cannot read the parts summary ({e}); run `scan2sim mesh` to make it") from None
+
+
+def _labels_for(vol: Volume, opts: MeshOptions, roi: ROI) -> tuple[np.ndarray | None, dict[int, str]]:
+    if opts.labels is None:
+        return None, {}
+    lab = read_volume(opts.labels, roi, spacing=vol.spacing, kind="labels")
+    if lab.data.shape != vol.data.shape:
+        raise UserError(f"{opts.labels}: label volume is {lab.data.shape} (z, y, x) but the scan is "
+                        f"{vol.data.shape}; they must cover the same voxels")
+    names = read_names(opts.names) if opts.names else lab.names
+    return np.asarray(lab.data), names or _default_names(lab.data)
+
+
+def _default_names(labels: np.ndarray) -> dict[int, str]:
+    return {int(k): f"part_{int(k)}" for k in np.unique(labels) if k > 0}
+
+
+def surfaces_from_volume(vol: Volume, opts: MeshOptions, roi: ROI = ROI(), progress: bool = True):
+    """Meshes per part name (metres, model frame) and the threshold used."""
+    if vol.kind == "labels":
+        labels = np.asarray(vol.data)
+        names = read_names(opts.names) if opts.names else (vol.names or _default_names(labels))
+        mask = labels > 0
+        if not mask.any():
+            raise UserError(f"{vol.source}: the label volume holds no segment (all zero)")
+        field = surface.mask_field(mask)
+        t = None
+    else:
+        t = threshold_value(vol.data, opts.binarize.threshold)
+        bopts = BinarizeOptions(**{**asdict(opts.binarize), "threshold": t})
+        mask = binarize(vol.data, bopts, where=vol.source)
+        field = surface.signed_field(vol.data, mask, threshold_map(vol.data.shape, t, bopts.second_threshold,
+                                                                   bopts.second_box))
+        labels, names = _labels_for(vol, opts, roi)
+        if labels is None and (opts.cuts or opts.symmetrize):
+            labels, names = mask.astype(np.int32), {1: "body"}
+    if opts.cuts:
+        labels, names = apply_cuts(labels, names, list(opts.cuts), vol.spacing)
+    if opts.symmetrize:
+        field, labels, names = symmetrize(field, labels, names, opts.sagittal_centre, opts.symmetrize)
+        names = {k: v for k, v in names.items() if k in set(np.unique(labels).tolist())}
+    if labels is None:
+        v, f = surface.marching_cubes_chunked(field, 0.0, opts.slabs, opts.workers, progress)
+        return {"body": surface.to_trimesh(v, f, vol.spacing)}, {"body": None}, t
+    if vol.kind == "labels":
+        near = np.where(mask, labels, 0)
+    else:
+        near = surface.nearest_labels(labels, mask)
+    meshes = surface.part_surfaces(field, near, names, vol.spacing, opts.workers, progress)
+    return meshes, {v: k for k, v in names.items()}, t
+
+
+def finish_part(name: str, mesh: trimesh.Trimesh, opts: MeshOptions) -> tuple[trimesh.Trimesh, float, float, int]:
+    """clean -> smooth -> decimate -> repair; returns the part, its surface error and faces before."""
+    mesh = keep_components(mesh, keep=opts.keep_components)
+    before = len(mesh.faces)
+    if opts.smooth > 0:
+        mesh = taubin_smooth(mesh, opts.smooth)
+    reference = mesh
+    if opts.decimate_ratio is not None or opts.decimate_faces is not None:
+        mesh = decimate(mesh, opts.decimate_ratio, opts.decimate_faces)
+    mesh = repair(mesh, name)
+    err = surface_error(reference, mesh, opts.error_samples)
+    return mesh, err.hausdorff, err.mean, before
+
+
+def _finish_job(name: str):
+    mesh, opts = surface._SHARED["meshes"][name], surface._SHARED["opts"]
+    m, h, e, before = finish_part(name, mesh, opts)
+    return name, np.asarray(m.vertices), np.asarray(m.faces), h, e, before
+
+
+def finish_parts(meshes: dict[str, trimesh.Trimesh], opts: MeshOptions, progress: bool = True):
+    surface._SHARED.update(meshes=meshes, opts=opts)
+    out = {}
+    try:
+        bar = tqdm(total=len(meshes), desc="clean, decimate, repair", unit="part", file=sys.stderr,
+                   disable=not progress)
+        order = sorted(meshes, key=lambda n: -len(meshes[n].faces))
+        if opts.workers <= 1:
+            results = map(_finish_job, order)
+        else:
+            pool = ProcessPoolExecutor(opts.workers, mp_context=multiprocessing.get_context("fork"))
+            results = pool.map(_finish_job, order)
+        try:
+            for name, v, f, h, e, before in results:
+                out[name] = (trimesh.Trimesh(v, f, process=False), h, e, before)
+                bar.update()
+        finally:
+            if opts.workers > 1:
+                pool.shutdown(cancel_futures=True)
+        bar.close()
+    finally:
+        surface._SHARED.clear()
+    return {n: out[n] for n in meshes}
+
+
+def mesh_volume(input_path: str | Path, out: str | Path, opts: MeshOptions = MeshOptions(), roi: ROI = ROI(),
+                spacing=None, kind: str | None = None, force: bool = False, progress: bool = True) -> Summary:
+    """Run the whole chain and write `out`/NAME.stl + summary.json (all or nothing)."""
+    out = Path(out)
+    if out.exists() and not force:
+        raise UserError(f"{out} already exists; remove it or pass --force to replace it")
+    vol = read_volume(input_path, roi, spacing=spacing, kind=kind)
+    meshes, ids, t = surfaces_from_volume(vol, opts, roi, progress)
+    done = finish_parts(meshes, opts, progress)
+    summary = Summary(str(input_path), list(vol.spacing), list(vol.data.shape), opts.density, t)
+    with staged_dir(out, force=force) as stage:
+        for name, (mesh, h, e, before) in done.items():
+            mesh.export(stage / f"{name}.stl")
+            summary.parts.append(PartSummary(name, f"{name}.stl", len(mesh.faces), before, float(mesh.volume),
+                                             float(mesh.volume * opts.density), bool(mesh.is_watertight),
+                                             h, e, ids.get(name)))
+        (stage / SUMMARY).write_text(summary.to_json())
+    return summary
+
+
+def summary_table(summary: Summary) -> str:
+    rows = [("part", "faces", "volume mm3", "mass mg", "watertight", "Hausdorff um", "mean um")]
+    for p in summary.parts:
+        rows.append((p.name, f"{p.faces}", f"{p.volume_m3 * 1e9:.5f}", f"{p.mass_kg * 1e6:.5f}",
+                     "yes" if p.watertight else "NO", f"{p.hausdorff_m * 1e6:.2f}", f"{p.mean_error_m * 1e6:.2f}"))
+    total_mass = sum(p.mass_kg for p in summary.parts)
+    total_faces = sum(p.faces for p in summary.parts)
+    rows.append(("total", f"{total_faces}", f"{sum(p.volume_m3 for p in summary.parts) * 1e9:.5f}",
+                 f"{total_mass * 1e6:.5f}", "", "", ""))
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    lines = ["  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths))) for r in rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    lines.insert(len(lines) - 1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
