@@ -20,6 +20,9 @@ class Ball:
     friction: float = 1.3
     position: tuple[float, float, float] | None = None
     """Centre in the model frame; None places it under the legs."""
+    press: float = 40.0
+    """Automatic placement: the percentile of leg-tip heights (over the replayed postures)
+    the ball surface rises to, so that the tarsi press into it during stance."""
 
 
 @dataclass

@@ -182,7 +182,7 @@ class PyBulletEngine:
             if not tips:
                 raise UserError("cannot place the ball under the legs: no tarsal links found by name; "
                                 "give --ball-position")
-            centre = ball_centre_under(self.tip_positions(stance_q or [self.start_q], tips), ball.radius)
+            centre = ball_centre_under(self.tip_positions(stance_q or [self.start_q], tips), ball.radius, ball.press)
         L = u.length
         r = ball.radius * L
         sphere = pb.createCollisionShape(pb.GEOM_SPHERE, radius=r, physicsClientId=c)
@@ -219,6 +219,22 @@ class PyBulletEngine:
 
     def columns(self, names: list[str]) -> np.ndarray:
         return np.array([self._dof_col[n] for n in names], dtype=int)
+
+    def effective_inertia(self, cols) -> np.ndarray:
+        """SI inertia each DoF feels at the current posture: 1 / diag(M^-1)."""
+        movable = [i for i in range(pb.getNumJoints(self.body, physicsClientId=self.c))
+                   if pb.getJointInfo(self.body, i, physicsClientId=self.c)[2] in (pb.JOINT_REVOLUTE, pb.JOINT_PRISMATIC)]
+        q = [pb.getJointState(self.body, i, physicsClientId=self.c)[0] for i in movable]
+        m = np.asarray(pb.calculateMassMatrix(self.body, q, physicsClientId=self.c))
+        extra = m.shape[0] - len(movable)  # six base DoFs for a floating base
+        inv = np.diag(np.linalg.inv(m))[extra:]
+        at = {j: k for k, j in enumerate(movable)}
+        out = []
+        for col in np.atleast_1d(cols):
+            name = self.dof_names[col]
+            scale = self.u.inertia if self._dof_type[name] == "hinge" else self.u.mass
+            out.append(1.0 / inv[at[int(self._dof_idx[col])]] / scale)
+        return np.asarray(out)
 
     def set_position_targets(self, cols, q, qd, kp, kd, max_force):
         """PyBullet's own PD (POSITION_CONTROL): kp, kd are its positionGain / velocityGain."""

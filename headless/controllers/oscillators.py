@@ -1,0 +1,216 @@
+"""Coupled phase oscillators (Ijspeert's CPG model) driving Ekeberg muscles.
+
+    dθ_i/dt = 2π f_i + Σ_j w_ij r_j sin(θ_j − θ_i − φ_ij)      dr_i/dt = a (R_i − r_i)
+
+Each muscle acts on one DoF from one oscillator: M_F = r (1 + cos(θ + ψ)) / 2,
+M_E = r (1 − cos(θ + ψ)) / 2 (flexor and extensor in antiphase) and
+
+    T = α (M_F − M_E) + β (M_F + M_E + γ) Δφ + δ φ̇,   Δφ = φ_rest − φ
+
+(δ < 0 damps). With `scale: inertia` α and β are in units of I/dt² and δ of I/dt,
+I the DoF's effective inertia in the engine (dimensionless, like PyBullet's gains),
+so one network suits bodies of any size. The network is a YAML file; see
+docs/simulation.md."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from scan2sim.errors import UserError
+
+from ..legs import LEGS
+from .base import DEFAULT_MAX_TORQUE, Action, Controller
+
+TRIPOD = {"LF": 0.0, "RM": 0.0, "LH": 0.0, "RF": np.pi, "LM": np.pi, "RH": np.pi}
+
+
+@dataclass
+class MuscleSpec:
+    dof: str
+    oscillator: str
+    alpha: float
+    beta: float
+    gamma: float = 1.0
+    delta: float = 0.0
+    rest: float = 0.0
+    phase: float = 0.0
+    scale: str = "absolute"
+
+
+def _need(d: dict, key: str, where: str):
+    if key not in d:
+        raise UserError(f"{where}: missing {key!r}")
+    return d[key]
+
+
+class Oscillators(Controller):
+    kind = "oscillators"
+
+    def __init__(self, network: str | Path | dict, duration: float | None = None):
+        if isinstance(network, (str, Path)):
+            self.path = Path(network)
+            if not self.path.exists():
+                raise UserError(f"oscillator network {self.path} does not exist")
+            try:
+                spec = yaml.safe_load(self.path.read_text())
+            except yaml.YAMLError as e:
+                raise UserError(f"{self.path} is not valid YAML ({e})") from None
+        else:
+            self.path, spec = None, network
+        where = str(self.path or "oscillator network")
+        if not isinstance(spec, dict) or not spec.get("oscillators"):
+            raise UserError(f"{where}: needs an 'oscillators' mapping (name -> frequency, amplitude, phase)")
+        self.spec = spec
+        f0 = float(spec.get("frequency", 10.0))
+        self.names = list(spec["oscillators"])
+        osc = [spec["oscillators"][n] or {} for n in self.names]
+        self.freq = np.array([float(o.get("frequency", f0)) for o in osc])
+        self.amp = np.array([float(o.get("amplitude", 1.0)) for o in osc])
+        self.theta = np.array([float(o.get("phase", 0.0)) for o in osc])
+        self.r = np.array([float(o.get("initial_amplitude", o.get("amplitude", 1.0))) for o in osc])
+        self.rate = float(spec.get("convergence", 20.0))
+        n = len(self.names)
+        self.w, self.bias = np.zeros((n, n)), np.zeros((n, n))
+        index = {name: k for k, name in enumerate(self.names)}
+        for c in spec.get("couplings", []):
+            src, dst = _need(c, "from", f"{where}: coupling"), _need(c, "to", f"{where}: coupling")
+            for name in (src, dst):
+                if name not in index:
+                    raise UserError(f"{where}: coupling names oscillator {name!r}, which is not defined")
+            self.w[index[dst], index[src]] = float(c.get("weight", 1.0))
+            self.bias[index[dst], index[src]] = float(c.get("bias", 0.0))
+        self.muscles = []
+        for m in spec.get("muscles", []):
+            ms = MuscleSpec(**{k: (v if k in ("dof", "oscillator", "scale") else float(v)) for k, v in m.items()})
+            if ms.oscillator not in index:
+                raise UserError(f"{where}: muscle on {ms.dof!r} uses oscillator {ms.oscillator!r}, which is not defined")
+            self.muscles.append(ms)
+        if not self.muscles:
+            raise UserError(f"{where}: needs a 'muscles' list (dof, oscillator, alpha, beta, gamma, delta, rest)")
+        self._osc_of = np.array([index[m.oscillator] for m in self.muscles])
+        self.duration = duration if duration is not None else spec.get("duration")
+        self._tau = np.zeros(len(self.muscles))
+        self.max_torque = float(spec.get("max_torque", DEFAULT_MAX_TORQUE))
+
+    def setup(self, dof_names, timestep, engine):
+        super().setup(dof_names, timestep, engine)
+        missing = [m.dof for m in self.muscles if m.dof not in dof_names]
+        if missing:
+            raise UserError(f"{self.path or 'oscillator network'}: muscle on {missing[0]!r}, which names no DoF "
+                            "of the model")
+        self.dofs = [m.dof for m in self.muscles]
+        self._cols = np.array([dof_names.index(d) for d in self.dofs])
+        inertia = engine.effective_inertia(engine.columns(self.dofs))
+        dt = timestep
+        scale_k = np.array([i / dt ** 2 if m.scale == "inertia" else 1.0 for m, i in zip(self.muscles, inertia)])
+        scale_d = np.array([i / dt if m.scale == "inertia" else 1.0 for m, i in zip(self.muscles, inertia)])
+        self.alpha = np.array([m.alpha for m in self.muscles]) * scale_k
+        self.beta = np.array([m.beta for m in self.muscles]) * scale_k
+        self.delta = np.array([m.delta for m in self.muscles]) * scale_d
+        self.gamma = np.array([m.gamma for m in self.muscles])
+        self.rest = np.array([m.rest for m in self.muscles])
+        self.psi = np.array([m.phase for m in self.muscles])
+        self._inertia = np.asarray(inertia, dtype=float)
+
+    def start(self):
+        start = dict(self.spec.get("start", {}))
+        for m in self.muscles:
+            start.setdefault(m.dof, m.rest)
+        return start
+
+    def postures(self):
+        """The muscles' equilibrium postures over one cycle of the initial phases."""
+        out, base = [], self.start()
+        for u in np.linspace(0, 2 * np.pi, 48, endpoint=False):
+            p = dict(base)
+            for m, k in zip(self.muscles, self._osc_of):
+                r = self.amp[k]
+                offset = m.alpha * r * np.cos(self.theta[k] + u + m.phase) / (m.beta * (r + m.gamma)) if m.beta else 0.0
+                p[m.dof] = m.rest + offset
+            out.append(p)
+        return out
+
+    def _advance(self):
+        dt = self.timestep
+        diff = self.theta[None, :] - self.theta[:, None] - self.bias
+        dtheta = 2 * np.pi * self.freq + (self.w * self.r[None, :] * np.sin(diff)).sum(1)
+        self.theta = self.theta + dt * dtheta
+        self.r = self.r + dt * self.rate * (self.amp - self.r)
+
+    def step(self, time, obs):
+        """The Ekeberg torque is a spring-damper about a moving equilibrium,
+        T = K (φ_eq − φ) + δ φ̇ with K = β(M_F + M_E + γ), φ_eq = φ_rest + α(M_F − M_E)/K;
+        it is handed to the engine's implicit PD motor (gains K dt²/I and −δ dt/I), which
+        stays stable against loads far heavier than a leg, like a treadmill ball."""
+        th, r = self.theta[self._osc_of], self.r[self._osc_of]
+        c = np.cos(th + self.psi)
+        mf, me = r * (1 + c) / 2, r * (1 - c) / 2
+        k = self.beta * (mf + me + self.gamma)
+        eq = self.rest + np.divide(self.alpha * (mf - me), k, out=np.zeros_like(k), where=k != 0)
+        phi, dphi = obs.q[self._cols], obs.qd[self._cols]
+        self._tau = k * (eq - phi) + self.delta * dphi
+        self._eq = eq
+        dt = self.timestep
+        self._advance()
+        return Action(self.dofs, eq, np.zeros_like(eq), k * dt ** 2 / self._inertia, -self.delta * dt / self._inertia,
+                      self.max_torque)
+
+    def state_widths(self):
+        return {"phase": len(self.names), "amplitude": len(self.names), "muscle_torque": len(self.muscles),
+                "equilibrium": len(self.muscles)}
+
+    def state(self):
+        return {"phase": self.theta, "amplitude": self.r, "muscle_torque": self._tau,
+                "equilibrium": getattr(self, "_eq", self.rest)}
+
+    def describe(self):
+        return {"kind": self.kind, "network": str(self.path) if self.path else None, "oscillators": self.names,
+                "muscle_dofs": [m.dof for m in self.muscles], "spec": self.spec}
+
+
+def _leg_of(dof: str) -> str | None:
+    return next((leg for leg in LEGS if leg in dof), None)
+
+
+def tripod_from_replay(table: str | Path, frequency: float | None = None, stiffness: float = 0.4,
+                       damping: float = -0.9, coupling: float = 20.0, dofs: list[str] | None = None) -> dict:
+    """A tripod network whose muscles reproduce, joint by joint, the mean posture and the
+    first harmonic of a recorded walk (amplitude and phase relative to the leg's own
+    oscillator); the legs are coupled in the tripod pattern. `stiffness`, `damping` are
+    the inertia-scaled Ekeberg gains (β(M_F+M_E+γ) and δ)."""
+    from .replay import read_table
+    times, cols = read_table(table)
+    dt = float(np.median(np.diff(times))) if times is not None else 5e-4
+    names = [n for n in (dofs or cols) if _leg_of(n)]
+    q = np.column_stack([cols[n] for n in names])
+    mean = q.mean(0)
+    x = q - mean
+    if frequency is None:
+        spectrum = (np.abs(np.fft.rfft(x, axis=0)) ** 2).sum(1)
+        freqs = np.fft.rfftfreq(len(x), dt)
+        band = (freqs > 3) & (freqs < 30)
+        frequency = float(freqs[band][np.argmax(spectrum[band])])
+    t = np.arange(len(x)) * dt
+    phasor = (x * np.exp(-2j * np.pi * frequency * t)[:, None]).mean(0) * 2
+    amp, phase = np.abs(phasor), np.angle(phasor)
+    gamma = 1.0
+    beta = stiffness / (1.0 + gamma)
+    oscillators, muscles = {}, []
+    for leg in LEGS:
+        members = [k for k, n in enumerate(names) if _leg_of(n) == leg]
+        if not members:
+            continue
+        ref = max(members, key=lambda k: amp[k])
+        oscillators[leg] = {"frequency": frequency, "amplitude": 1.0, "phase": float(TRIPOD[leg])}
+        for k in members:
+            muscles.append({"dof": names[k], "oscillator": leg, "alpha": float(stiffness * amp[k]),
+                            "beta": float(beta), "gamma": gamma, "delta": float(damping), "rest": float(mean[k]),
+                            "phase": float(phase[k] - phase[ref]), "scale": "inertia"})
+    couplings = [{"from": a, "to": b, "weight": coupling, "bias": float(TRIPOD[a] - TRIPOD[b])}
+                 for a in oscillators for b in oscillators if a != b]
+    return {"frequency": frequency, "convergence": 20.0, "oscillators": oscillators, "couplings": couplings,
+            "muscles": muscles}
