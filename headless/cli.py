@@ -1,0 +1,134 @@
+"""`scan2sim simulate`, `scan2sim analyze`, `scan2sim sweep`."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from scan2sim.errors import UserError
+
+
+def _simulate_args(p: argparse.ArgumentParser):
+    p.add_argument("model", help="SDF, MJCF (.xml), URDF or model directory")
+    p.add_argument("--out", required=True, help="the log to write (run.h5)")
+    p.add_argument("--engine", choices=("pybullet", "mujoco"), help="default: PyBullet for SDF/URDF, MuJoCo for MJCF")
+    p.add_argument("--units", choices=("si", "mm-g"),
+                   help="unit system of a foreign file without a scan2sim block (NeuroMechFly's SDF: mm-g)")
+    p.add_argument("--allow-outside-paths", action="store_true", help="allow mesh paths outside the model folder")
+    c = p.add_mutually_exclusive_group()
+    c.add_argument("--replay", metavar="TABLE", help="joint-angle table (CSV or HDF5, columns named by DoF)")
+    c.add_argument("--oscillators", metavar="NETWORK.yaml", help="coupled phase oscillators driving Ekeberg muscles")
+    c.add_argument("--controller", metavar="FILE.py[:NAME]|MODULE:NAME", help="a step(time, observation) callable")
+    p.add_argument("--kp", type=float, default=0.4, help="replay position gain (PyBullet units; default 0.4)")
+    p.add_argument("--kd", type=float, default=0.9, help="replay velocity gain (PyBullet units; default 0.9)")
+    p.add_argument("--max-torque", type=float, default=1e-5, help="PD motor torque cap, N m")
+    p.add_argument("--duration", type=float, help="simulated seconds (default: the replay's length)")
+    p.add_argument("--timestep", type=float, default=5e-4, help="s (default 5e-4)")
+    p.add_argument("--solver-iterations", type=int, default=100)
+    p.add_argument("--erp", type=float, help="PyBullet error reduction parameter")
+    p.add_argument("--cfm", type=float, help="PyBullet global constraint force mixing")
+    p.add_argument("--contact-erp", type=float, help="PyBullet contact ERP")
+    p.add_argument("--contact-softness", type=float, help="MuJoCo contact time constant (s)")
+    p.add_argument("--scene", choices=("flat", "tethered", "treadmill"), default="flat")
+    p.add_argument("--friction", type=float, default=1.0, help="ground sliding friction")
+    p.add_argument("--ball-radius", type=float, help="m (default 4.98e-3, NeuroMechFly's)")
+    p.add_argument("--ball-mass", type=float, help="kg (default 54.6e-6)")
+    p.add_argument("--ball-friction", type=float, help="(default 1.3)")
+    p.add_argument("--ball-position", type=float, nargs=3, metavar=("X", "Y", "Z"),
+                   help="ball centre in m (default: under the legs)")
+    p.add_argument("--projectile", action="append", default=[], metavar="TIME[,MASS,RADIUS,SPEED]",
+                   help="throw a sphere at the centre of mass at TIME s (repeatable)")
+    p.add_argument("--self-collision", action="append", default=[], metavar="LINK_A,LINK_B",
+                   help="let two links collide (repeatable)")
+    p.add_argument("--contact-links", help="comma-separated links that may touch ground or ball (default: all)")
+    p.add_argument("--untether", action="store_true", help="drop the model's joint to the world (free base)")
+    p.add_argument("--free-tether", action="store_true", help="leave the support DoFs free in tethered scenes")
+    p.add_argument("--flush-interval", type=float, default=0.05, help="sim seconds between log flushes")
+    p.add_argument("--no-progress", action="store_true")
+
+
+def simulate_spec(a) -> dict:
+    if a.replay:
+        controller = {"kind": "replay", "table": a.replay, "kp": a.kp, "kd": a.kd, "max_torque": a.max_torque}
+    elif a.oscillators:
+        controller = {"kind": "oscillators", "network": a.oscillators}
+    elif a.controller:
+        controller = {"kind": "user", "ref": a.controller}
+    else:
+        controller = {"kind": "passive"}
+    ball = {k: v for k, v in (("radius", a.ball_radius), ("mass", a.ball_mass), ("friction", a.ball_friction),
+                              ("position", a.ball_position)) if v is not None}
+    projectiles = []
+    for text in a.projectile:
+        try:
+            values = [float(v) for v in text.split(",")]
+        except ValueError:
+            raise UserError(f"--projectile {text!r}: give TIME[,MASS,RADIUS,SPEED] as numbers") from None
+        projectiles.append(dict(zip(("time", "mass", "radius", "speed"), values)))
+    pairs = []
+    for text in a.self_collision:
+        parts = text.split(",")
+        if len(parts) != 2:
+            raise UserError(f"--self-collision {text!r}: give two link names separated by a comma")
+        pairs.append(parts)
+    scene = {"kind": a.scene, "friction": a.friction, "projectiles": projectiles, "self_collisions": pairs}
+    if ball or a.scene == "treadmill":
+        scene["ball"] = ball
+    if a.contact_links:
+        scene["contact_links"] = a.contact_links.split(",")
+    if a.free_tether:
+        scene["hold_tether"] = False
+    physics = {"timestep": a.timestep, "solver_iterations": a.solver_iterations, "erp": a.erp, "cfm": a.cfm,
+               "contact_erp": a.contact_erp, "contact_softness": a.contact_softness}
+    return {"model": a.model, "out": a.out, "engine": a.engine, "units": a.units,
+            "allow_outside_paths": a.allow_outside_paths, "duration": a.duration, "untether": a.untether,
+            "flush_interval": a.flush_interval, "scene": scene, "physics": physics, "controller": controller,
+            "progress": not a.no_progress}
+
+
+def simulate_run(a) -> int:
+    from .config import run_config
+    from .runner import simulate
+    result = simulate(run_config(simulate_spec(a)))
+    print(f"{result.out}: {result.steps} steps, {result.sim_time:.4f} s simulated in {result.wall_time:.1f} s "
+          f"({result.sim_time / max(result.wall_time, 1e-9):.2f}x real time)")
+    return 0
+
+
+def _analyze_args(p):
+    p.add_argument("log", help="run.h5 from 'scan2sim simulate'")
+    p.add_argument("--out", required=True, help="folder for the tables and plots")
+    p.add_argument("--no-plots", action="store_true")
+
+
+def analyze_run(a) -> int:
+    from .analyze import analyze
+    s = analyze(a.log, a.out, plots=not a.no_plots)
+    print(json.dumps({k: v for k, v in s.items() if k != "joint_torque_rms_Nm"}, indent=2))
+    if s["status"] != "finished":
+        print(f"note: the run's status is {s['status']!r}; analysed its {s['steps']} complete steps", file=sys.stderr)
+    return 0
+
+
+def _sweep_args(p):
+    p.add_argument("sweep", help="YAML: base (one run's settings) and grid (name -> values) or runs (list)")
+    p.add_argument("--out", required=True, help="folder for runs/ID/run.h5 and summary.csv")
+    p.add_argument("--executor", default="local", help="'local' (default) or dask://HOST:PORT")
+    p.add_argument("--workers", type=int, help="local processes (default: CPU count)")
+    p.add_argument("--no-progress", action="store_true")
+
+
+def sweep_run(a) -> int:
+    from .sweep import load_sweep, sweep
+    rows = sweep(load_sweep(a.sweep), a.out, a.executor, a.workers, progress=not a.no_progress)
+    bad = [r for r in rows if r["status"] != "finished"]
+    print(f"{len(rows)} runs, {len(bad)} not finished; summary in {a.out}/summary.csv")
+    return 1 if bad else 0
+
+
+COMMANDS = {
+    "simulate": (_simulate_args, simulate_run),
+    "analyze": (_analyze_args, analyze_run),
+    "sweep": (_sweep_args, sweep_run),
+}

@@ -1,0 +1,118 @@
+"""Parameter sweeps: a base run and a grid (every combination) or a list of parameter
+sets, each run logged to OUT/runs/ID/run.h5, a summary table OUT/summary.csv.
+Finished runs (a log with status 'finished') are not repeated."""
+
+from __future__ import annotations
+
+import copy
+import csv
+import hashlib
+import itertools
+import json
+from pathlib import Path
+
+import h5py
+import yaml
+from tqdm import tqdm
+
+from scan2sim.errors import UserError
+
+from .config import run_config, set_dotted
+from .executors import make_executor
+
+
+def load_sweep(path: str | Path) -> dict:
+    path = Path(path)
+    if not path.exists():
+        raise UserError(f"sweep file {path} does not exist")
+    try:
+        spec = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as e:
+        raise UserError(f"{path} is not valid YAML ({e})") from None
+    if not isinstance(spec, dict) or "base" not in spec or not ("grid" in spec or "runs" in spec):
+        raise UserError(f"{path}: a sweep needs 'base' (one run's settings) and 'grid' (name -> values) or 'runs' "
+                        "(a list of parameter sets)")
+    base = spec["base"]
+    for key in ("model",):
+        if key in base and not Path(base[key]).is_absolute():
+            base[key] = str((path.parent / base[key]).resolve())
+    return spec
+
+
+def parameter_sets(spec: dict) -> list[dict]:
+    if "runs" in spec:
+        return [dict(r) for r in spec["runs"]]
+    grid = spec["grid"]
+    keys = list(grid)
+    return [dict(zip(keys, combo)) for combo in itertools.product(*(grid[k] for k in keys))]
+
+
+def run_id(k: int, params: dict) -> str:
+    digest = hashlib.sha1(json.dumps(params, sort_keys=True, default=str).encode()).hexdigest()[:8]
+    return f"run{k:04d}_{digest}"
+
+
+def _finished(log: Path) -> bool:
+    try:
+        with h5py.File(log, "r") as f:
+            return f.attrs.get("status") == "finished"
+    except OSError:
+        return False
+
+
+def run_one(job: dict) -> dict:
+    """Run one simulation in a worker; never raises for bad settings (the summary says)."""
+    from .runner import simulate
+    out = Path(job["spec"]["out"])
+    out.parent.mkdir(parents=True, exist_ok=True)
+    row = {"id": job["id"], **{k: v for k, v in job["params"].items()}}
+    try:
+        result = simulate(run_config(job["spec"]))
+        row.update(status=result.status, steps=result.steps, sim_time_s=round(result.sim_time, 9),
+                   wall_time_s=round(result.wall_time, 3), message="")
+    except UserError as e:
+        row.update(status="error", steps=0, sim_time_s=0.0, wall_time_s=0.0, message=str(e))
+    return row
+
+
+def sweep(spec: dict, out_dir: str | Path, executor: str | None = None, workers: int | None = None,
+          progress: bool = True) -> list[dict]:
+    out = Path(out_dir)
+    jobs, rows = [], {}
+    sets = parameter_sets(spec)
+    for k, params in enumerate(sets):
+        rid = run_id(k, params)
+        s = copy.deepcopy(spec["base"])
+        for key, value in params.items():
+            set_dotted(s, key, value)
+        s["out"] = str(out / "runs" / rid / "run.h5")
+        s["progress"] = False
+        run_config(s)  # bad settings fail here, before anything runs
+        job = {"id": rid, "params": params, "spec": s}
+        if _finished(Path(s["out"])):
+            rows[k] = {"id": rid, **params, "status": "finished", "steps": None, "sim_time_s": None,
+                       "wall_time_s": None, "message": "skipped: already finished"}
+        else:
+            jobs.append((k, job))
+    out.mkdir(parents=True, exist_ok=True)
+    ex = make_executor(executor, workers)
+    try:
+        with tqdm(total=len(sets), initial=len(rows), unit="run", disable=not progress) as bar:
+            for i, row in ex.run_all(run_one, [j for _, j in jobs]):
+                rows[jobs[i][0]] = row
+                bar.update(1)
+    finally:
+        ex.close()
+    ordered = [rows[k] for k in range(len(sets))]
+    _write_summary(out / "summary.csv", ordered)
+    return ordered
+
+
+def _write_summary(path: Path, rows: list[dict]):
+    keys = list(dict.fromkeys(k for r in rows for k in r))
+    tmp = path.with_suffix(".csv.partial")
+    with open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, keys)
+        w.writeheader()
+        w.writerows(rows)
+    tmp.replace(path)
