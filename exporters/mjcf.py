@@ -1,0 +1,264 @@
+"""MJCF (MuJoCo XML) writer; the reader is in mjcf_read.py.
+
+One <body> per link, nested as the tree; a multi-DoF joint is several hinge or
+slide joints in the child body, in order (MuJoCo applies them like the Model
+does: each about the frame the previous ones moved). Inertials are explicit with
+inertiafromgeom="false", angles in radians, meshes copied into meshes/ beside the
+file. What MJCF cannot hold (joint names, DoF velocity limits, fixed joints,
+joint frame orientations, muscle pennation) travels in <custom><text> blocks."""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+from lxml import etree
+
+from .checks import check_model
+from .files import copy_meshes, staged_output
+from .meta import Meta, extras_for, joint_groups
+from .mjcf_read import EXTRAS_TEXT, META_TEXT, MUSCLE_RANGE, read_mjcf
+from .model import (Box, Capsule, Collision, Cylinder, Joint, Link, Material, Mesh, Model, ModelError,
+                    Sphere, Visual)
+from .transforms import Pose
+from .units import SI, Units, gravity, to_units
+
+__all__ = ["write_mjcf", "read_mjcf", "mjcf_tree"]
+
+MUJOCO_MIN_INERTIA = 1e-14
+"""MuJoCo's compiler refuses a fullinertia with a principal moment below mjEPS."""
+MUJOCO_MIN_MASS = 1e-15
+"""mjMINVAL: MuJoCo refuses moving bodies lighter than this."""
+_EXTRA_DOF_FIELDS = ("velocity",)
+VISUAL_GROUP = 1
+COLLISION_GROUP = 3
+"""Hidden by default in MuJoCo's viewer, so collision shapes do not cover the visual meshes."""
+DEFAULT_FRICTION = ("0.005", "0.0001")
+"""MuJoCo's torsional and rolling friction defaults, kept when the sliding one is set."""
+
+
+def _num(v) -> str:
+    v = float(v)
+    if not math.isfinite(v):
+        raise ModelError(f"the model holds a non-finite number ({v}); fix it before writing")
+    return repr(v)
+
+
+def _vec(values) -> str:
+    return " ".join(_num(v) for v in values)
+
+
+def _sub(parent, tag: str, **attrs) -> etree._Element:
+    return etree.SubElement(parent, tag, {k: str(v) for k, v in attrs.items() if v is not None})
+
+
+def _place(el, pose: Pose) -> None:
+    """pos and quat attributes, left out where they are MuJoCo's defaults."""
+    if any(v != 0.0 for v in pose.xyz):
+        el.set("pos", _vec(pose.xyz))
+    if pose.quat != (1.0, 0.0, 0.0, 0.0):
+        el.set("quat", _vec(pose.quat))
+
+
+def _too_light(model: Model, units: Units) -> None:
+    """MuJoCo refuses bodies below its numerical floors; an SI insect is below them."""
+    problems = []
+    for lk in model.links:
+        i = lk.inertial
+        smallest = float(np.linalg.eigvalsh(i.tensor).min())
+        if smallest < MUJOCO_MIN_INERTIA or i.mass < MUJOCO_MIN_MASS:
+            problems.append((f"link {lk.name!r}", f"mass {i.mass:.3g} and smallest principal moment of inertia "
+                                                  f"{smallest:.3g} in {units.name} units"))
+    if problems:
+        fix = ("write the model in mm-g units (--units mm-g)" if units.length < 1e3
+               else "make those links larger or merge them into their parents")
+        names = ", ".join(f"{w} ({m})" for w, m in problems[:5]) + (" and more" if len(problems) > 5 else "")
+        raise ModelError(f"MuJoCo refuses masses below {MUJOCO_MIN_MASS:g} and principal moments of inertia below "
+                         f"{MUJOCO_MIN_INERTIA:g}, and {len(problems)} link(s) are below them: {names}; {fix}")
+
+
+class _Names:
+    """MuJoCo names must be unique per element type; Model geometry names only per link."""
+
+    def __init__(self):
+        self.used: dict[str, set[str]] = {}
+
+    def unique(self, kind: str, wanted: str, prefix: str = "") -> str:
+        used = self.used.setdefault(kind, set())
+        name = wanted if wanted not in used else f"{prefix}/{wanted}" if prefix else wanted
+        k = 2
+        base = name
+        while name in used:
+            name, k = f"{base}_{k}", k + 1
+        used.add(name)
+        return name
+
+
+class _Writer:
+    def __init__(self, model: Model, units: Units, mesh_files: dict[str, str]):
+        self.model = model
+        self.units = units
+        self.mesh_files = mesh_files
+        self.names = _Names()
+        self.meshes: dict[tuple, str] = {}
+        self.materials: dict[tuple, str] = {}
+        self.extras: dict = {"version": 1}
+        self.sites: dict[str, list[tuple[str, tuple]]] = {}
+        for mu in model.muscles:
+            for k, p in enumerate(mu.points):
+                self.sites.setdefault(p.link, []).append((f"{mu.name}_{k}", p.position))
+
+    def record(self, section: str, key: str, value) -> None:
+        self.extras.setdefault(section, {})[key] = value
+
+    def tree(self) -> etree._Element:
+        m = self.model
+        root = etree.Element("mujoco", model=m.name)
+        _sub(root, "compiler", angle="radian", inertiafromgeom="false", autolimits="true")
+        _sub(root, "option", gravity=_vec(gravity(self.units)))
+        custom = _sub(root, "custom")
+        self.asset = _sub(root, "asset")
+        world = _sub(root, "worldbody")
+        self.body(world, m.root, None, m.parent_joint(m.root.name))
+        if m.muscles:
+            self.muscles(_sub(root, "tendon"), _sub(root, "actuator"))
+        if m.meta:
+            self.extras["model_meta"] = json.loads(json.dumps(m.meta, default=str))
+        meta = Meta(units=self.units, joint_dofs=joint_groups(m), model_name=m.name,
+                    dof_extras=extras_for(m, _EXTRA_DOF_FIELDS))
+        _sub(custom, "text", name=META_TEXT, data=meta.to_json())
+        _sub(custom, "text", name=EXTRAS_TEXT, data=json.dumps(self.extras, sort_keys=True, separators=(",", ":")))
+        if len(self.asset) == 0:
+            root.remove(self.asset)
+        return root
+
+    def body(self, parent_el, link: Link, parent_pose: Pose | None, joint: Joint | None) -> None:
+        """`joint` is the link's parent joint (None: the root of a free model)."""
+        el = _sub(parent_el, "body", name=link.name)
+        # The root keeps its pose exactly; the others are relative to their parent body.
+        _place(el, link.pose if parent_pose is None else parent_pose.inverse() @ link.pose)
+        i = link.inertial
+        _sub(el, "inertial", pos=_vec(i.com), mass=_num(i.mass), fullinertia=_vec(i.inertia))
+        if joint is None:
+            _sub(el, "freejoint")
+        else:
+            self.joint(el, joint)
+        for v in link.visuals:
+            self.geom(el, link, v, visual=True)
+        for c in link.collisions:
+            self.geom(el, link, c, visual=False)
+        for name, pos in self.sites.get(link.name, []):
+            _sub(el, "site", name=name, pos=_vec(pos))
+        for cj in self.model.child_joints(link.name):
+            self.body(el, self.model.link(cj.child), link.pose, cj)
+
+    def joint(self, body_el, j: Joint) -> None:
+        if j.is_fixed:
+            if j.name != f"{j.child}_fixed" or not j.pose.is_identity(0.0):
+                self.record("fixed_joints", j.child, {"name": j.name, "xyz": list(j.pose.xyz),
+                                                      "quat": list(j.pose.quat)})
+            return
+        r = j.pose.rotation
+        if j.pose.quat != (1.0, 0.0, 0.0, 0.0):
+            self.record("joint_frames", j.name, list(j.pose.quat))
+        for d in j.dofs:
+            el = _sub(body_el, "joint", name=d.name, type=d.type)
+            if any(v != 0.0 for v in j.pose.xyz):
+                el.set("pos", _vec(j.pose.xyz))
+            el.set("axis", _vec(r @ np.asarray(d.axis, dtype=float)))
+            if d.limited:
+                el.set("limited", "true")
+                el.set("range", _vec((d.lower, d.upper)))
+            if d.effort is not None:
+                el.set("actuatorfrclimited", "true")
+                el.set("actuatorfrcrange", _vec((-d.effort, d.effort)))
+            for attr, value in (("damping", d.damping), ("stiffness", d.stiffness), ("springref", d.spring_reference),
+                                ("armature", d.armature), ("frictionloss", d.friction)):
+                if value != 0.0:
+                    el.set(attr, _num(value))
+
+    def geom(self, body_el, link: Link, g: Visual | Collision, visual: bool) -> None:
+        name = self.names.unique("geom", g.name, link.name)
+        if name != g.name:
+            self.record("geom_names", name, g.name)
+        el = _sub(body_el, "geom", name=name)
+        shape = g.geometry
+        if isinstance(shape, Mesh):
+            el.set("type", "mesh")
+            el.set("mesh", self.mesh_asset(shape))
+        elif isinstance(shape, Box):
+            el.set("type", "box")
+            el.set("size", _vec(np.asarray(shape.size, dtype=float) / 2))
+        elif isinstance(shape, Sphere):
+            el.set("type", "sphere")
+            el.set("size", _num(shape.radius))
+        elif isinstance(shape, (Cylinder, Capsule)):
+            el.set("type", "cylinder" if isinstance(shape, Cylinder) else "capsule")
+            el.set("size", _vec((shape.radius, shape.length / 2)))
+        else:
+            raise ModelError(f"link {link.name!r} {g.name!r}: unknown geometry {shape!r}")
+        _place(el, g.pose)
+        if visual:
+            el.set("contype", "0")
+            el.set("conaffinity", "0")
+            el.set("group", str(VISUAL_GROUP))
+            if g.material is not None:
+                el.set("material", self.material_asset(g.material))
+        else:
+            el.set("group", str(COLLISION_GROUP))
+            if g.friction is not None:
+                el.set("friction", " ".join((_num(g.friction), *DEFAULT_FRICTION)))
+
+    def mesh_asset(self, shape: Mesh) -> str:
+        key = (self.mesh_files[shape.path], tuple(shape.scale))
+        if key not in self.meshes:
+            name = self.names.unique("mesh", Path(key[0]).stem)
+            self.meshes[key] = name
+            _sub(self.asset, "mesh", name=name, file=key[0], scale=_vec(shape.scale))
+        return self.meshes[key]
+
+    def material_asset(self, mat: Material) -> str:
+        key = (mat.name, tuple(mat.rgba))
+        if key not in self.materials:
+            name = self.names.unique("material", mat.name)
+            if name != mat.name:
+                self.record("material_names", name, mat.name)
+            self.materials[key] = name
+            _sub(self.asset, "material", name=name, rgba=_vec(mat.rgba))
+        return self.materials[key]
+
+    def muscles(self, tendon_el, actuator_el) -> None:
+        r0, r1 = MUSCLE_RANGE
+        for mu in self.model.muscles:
+            spatial = _sub(tendon_el, "spatial", name=mu.name)
+            for k in range(len(mu.points)):
+                _sub(spatial, "site", site=f"{mu.name}_{k}")
+            # MuJoCo derives L0 = (lr1 - lr0) / (r1 - r0) and LT = lr0 - r0 * L0 from these.
+            l0, lt = mu.optimal_fiber_length, mu.tendon_slack_length
+            _sub(actuator_el, "muscle", name=mu.name, tendon=mu.name, force=_num(mu.max_isometric_force),
+                 vmax=_num(mu.max_contraction_velocity), range=_vec(MUSCLE_RANGE),
+                 lengthrange=_vec((lt + r0 * l0, lt + r1 * l0)))
+            self.record("muscles", mu.name, {"pennation_angle": mu.pennation_angle, "optimal_fiber_length": l0,
+                                             "tendon_slack_length": lt})
+
+
+def mjcf_tree(model: Model, units: Units, mesh_files: dict[str, str]) -> etree._Element:
+    """The <mujoco> element for a model already in `units`; `mesh_files` maps each
+    mesh path to the file name written in the XML."""
+    return _Writer(model, units, mesh_files).tree()
+
+
+def write_mjcf(model: Model, path: str | Path, units: Units = SI) -> Path:
+    """Write `model` (SI) as MJCF in `units`, meshes copied into meshes/ beside it."""
+    path = Path(path)
+    check_model(model)
+    m = copy.deepcopy(to_units(model, units))
+    _too_light(m, units)
+    with staged_output(path) as stage:
+        root = mjcf_tree(m, units, copy_meshes(m, stage))
+        etree.ElementTree(root).write(str(stage / path.name), xml_declaration=True, encoding="utf-8",
+                                      pretty_print=True)
+    return path

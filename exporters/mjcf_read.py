@@ -1,0 +1,602 @@
+"""MJCF (MuJoCo XML) reader: one body tree into a Model.
+
+Follows MuJoCo's rules where they matter for the numbers: <compiler angle> (the
+default is degree), eulerseq, every orientation form, <default> classes with
+childclass, <frame>, joint ref (MuJoCo's body frames are at qpos0 = ref, the
+Model's at q = 0), and the lengthrange/range pair a muscle derives its optimal
+fibre and tendon slack lengths from. Parsing goes through xmlsafe; mesh files
+must stay inside the model directory unless allowed."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .files import resolve_mesh_uri
+from .meta import Meta
+from .model import (WORLD, Box, Capsule, Collision, Cylinder, Dof, Inertial, Joint, Link, Material, Mesh, Model,
+                    ModelError, Muscle, MusclePoint, Sphere, Visual)
+from .transforms import IDENTITY, Pose, axis_angle_matrix, matrix_to_quat
+from .units import SI, Units, from_units
+from .xmlsafe import local, parse_xml
+
+META_TEXT = "scan2sim"
+EXTRAS_TEXT = "scan2sim.mjcf"
+"""<custom><text> names: the shared Meta block and what only MJCF lacks (fixed
+joints, joint frame orientations, renamed geoms and materials, muscle pennation)."""
+MUSCLE_RANGE = (0.75, 1.05)
+"""MuJoCo's default operating range of a muscle, in optimal fibre lengths."""
+ORIENTATIONS = ("quat", "axisangle", "euler", "xyaxes", "zaxis")
+REFUSED = {"include": "inline the included file", "composite": "expand it (compile and save the model in MuJoCo)",
+           "flexcomp": "scan2sim has no deformable bodies", "replicate": "expand it (compile and save the model in MuJoCo)",
+           "attach": "expand it (compile and save the model in MuJoCo)"}
+UNSUPPORTED_GEOMS = ("plane", "hfield", "ellipsoid", "sdf")
+HINGE_TOLERANCE = 1e-9
+"""Hinges of one body must turn about one point, to this fraction of the model's size."""
+
+
+class _Attrs:
+    """An element's attributes laid over those of its default class."""
+
+    def __init__(self, reader: "_Reader", el, label: str, defaults: dict | None = None):
+        self.reader = reader
+        self.label = label
+        self.explicit = dict(el.attrib)
+        self.values = {**(defaults or {}), **self.explicit}
+
+    def __contains__(self, key: str) -> bool:
+        return key in self.values
+
+    def get(self, key: str, default: str | None = None) -> str | None:
+        return self.values.get(key, default)
+
+    def fail(self, message: str):
+        self.reader.fail(self.label, message)
+
+    def floats(self, key: str, count=None, default=None) -> list[float] | None:
+        text = self.values.get(key)
+        if text is None:
+            return None if default is None else list(default)
+        try:
+            vals = [float(t) for t in text.split()]
+        except ValueError:
+            self.fail(f"attribute {key}={text!r} is not a list of numbers; fix the number")
+        counts = (count,) if isinstance(count, int) else count
+        if counts is not None and len(vals) not in counts:
+            want = " or ".join(str(c) for c in counts)
+            self.fail(f"attribute {key}={text!r} needs {want} number(s), found {len(vals)}")
+        if not all(math.isfinite(v) for v in vals):
+            self.fail(f"attribute {key}={text!r} holds a non-finite number")
+        return vals
+
+    def number(self, key: str, default: float | None) -> float | None:
+        vals = self.floats(key, 1)
+        return default if vals is None else vals[0]
+
+    def choice(self, key: str, options: tuple[str, ...], default: str) -> str:
+        value = self.values.get(key, default)
+        if value not in options:
+            self.fail(f"attribute {key}={value!r} must be one of {', '.join(options)}")
+        return value
+
+
+class _Reader:
+    def __init__(self, path: Path, root, model_dir: Path | None, allow_outside: bool):
+        self.path = path
+        self.source = str(path)
+        self.root = root
+        self.model_dir = Path(model_dir) if model_dir else path.parent
+        self.allow_outside = allow_outside
+        self.ignored: list[str] = []
+        for el in root.iter():
+            tag = local(el.tag)
+            if tag in REFUSED:
+                self.fail(f"<{tag}>", f"is not supported; {REFUSED[tag]}")
+        if local(root.tag) != "mujoco":
+            self.fail("", f"the root element is <{local(root.tag)}>, not <mujoco>; is this an MJCF file?")
+        self.compiler()
+        self.defaults()
+        self.custom()
+        self.assets()
+
+    def fail(self, where: str, message: str):
+        raise ModelError([(where, message)], source=self.source)
+
+    def attrs(self, el, tag: str, label: str, childclass: str | None = None) -> _Attrs:
+        cls = el.get("class") or childclass or "main"
+        if cls not in self.classes:
+            self.fail(label, f"class {cls!r} is not defined in <default>")
+        d = self.classes[cls]
+        defaults = {**d.get("general", {}), **d.get("muscle", {})} if tag == "muscle" else d.get(tag, {})
+        return _Attrs(self, el, label, defaults)
+
+    # --- document-wide settings ---
+
+    def compiler(self) -> None:
+        c: dict[str, str] = {}
+        for el in self.root.findall("compiler"):
+            c.update(el.attrib)
+        a = _Attrs(self, self.root, "compiler")
+        a.values = c
+        self.angle = math.pi / 180 if a.choice("angle", ("degree", "radian"), "degree") == "degree" else 1.0
+        self.eulerseq = c.get("eulerseq", "xyz")
+        if len(self.eulerseq) != 3 or any(ch not in "xyzXYZ" for ch in self.eulerseq):
+            a.fail(f"eulerseq={self.eulerseq!r} must be three letters from xyzXYZ")
+        if c.get("coordinate", "local") != "local":
+            a.fail("coordinate='global' (MuJoCo 1.x) is not supported; convert the file to local coordinates")
+        if a.choice("inertiafromgeom", ("auto", "false", "true"), "auto") == "true":
+            a.fail("inertiafromgeom='true' makes MuJoCo compute every inertia from the geoms, which scan2sim does "
+                   "not do; give each body an <inertial> and set inertiafromgeom='false'")
+        self.autolimits = a.choice("autolimits", ("true", "false"), "true") == "true"
+        self.meshdir = c.get("meshdir", c.get("assetdir", ""))
+
+    def defaults(self) -> None:
+        self.classes: dict[str, dict[str, dict[str, str]]] = {}
+
+        def visit(el, inherited: dict, name: str) -> None:
+            if name in self.classes:
+                self.fail(f"default class {name!r}", "is defined twice; rename one")
+            own = {tag: dict(v) for tag, v in inherited.items()}
+            for child in el:
+                tag = local(child.tag)
+                if tag != "default":
+                    own.setdefault(tag, {}).update(child.attrib)
+            self.classes[name] = own
+            for child in el.findall("default"):
+                if not child.get("class"):
+                    self.fail(f"default class {name!r}", "holds a nested <default> without a class attribute")
+                visit(child, own, child.get("class"))
+
+        for top in self.root.findall("default"):
+            visit(top, {}, top.get("class", "main"))
+        self.classes.setdefault("main", {})
+
+    def custom(self) -> None:
+        self.meta: Meta | None = None
+        self.extras: dict = {}
+        for el in self.root.findall("custom/text"):
+            if el.get("name") == META_TEXT:
+                self.meta = Meta.from_json(el.get("data", ""), self.source)
+            elif el.get("name") == EXTRAS_TEXT:
+                try:
+                    self.extras = json.loads(el.get("data", ""))
+                    if not isinstance(self.extras, dict) or not all(isinstance(v, (dict, int)) for v in self.extras.values()):
+                        raise ValueError("not an object of objects")
+                except ValueError as e:
+                    self.fail(f"custom text {EXTRAS_TEXT!r}", f"is damaged ({e}); re-export the model")
+
+    def extra(self, section: str, key: str, default=None):
+        return self.extras.get(section, {}).get(key, default)
+
+    def assets(self) -> None:
+        self.meshes: dict[str, Mesh] = {}
+        self.materials: dict[str, Material] = {}
+        base = self.path.parent / self.meshdir
+        for el in self.root.findall("asset/*"):
+            tag = local(el.tag)
+            if tag == "mesh":
+                a = self.attrs(el, "mesh", f"mesh {el.get('name') or el.get('file')!r}")
+                file = a.get("file")
+                if not file:
+                    a.fail("has no file; meshes with inline vertices are not supported")
+                for key in ("refpos", "refquat"):
+                    if key in a:
+                        a.fail(f"{key} (a MuJoCo 2 mesh offset) is not supported; transform the mesh file instead")
+                name = a.get("name") or Path(file).stem
+                if name in self.meshes:
+                    self.fail(f"mesh {name!r}", "is defined twice; rename one")
+                try:
+                    path = resolve_mesh_uri(file, base, self.allow_outside, a.label, self.model_dir)
+                except ModelError as e:
+                    raise ModelError(e.problems, source=self.source) from None
+                self.meshes[name] = Mesh(path, tuple(a.floats("scale", 3, (1.0, 1.0, 1.0))))
+            elif tag == "material":
+                a = self.attrs(el, "material", f"material {el.get('name')!r}")
+                name = el.get("name")
+                if not name:
+                    a.fail("has no name")
+                original = self.extra("material_names", name, name)
+                self.materials[name] = Material(original, tuple(a.floats("rgba", 4, (1.0, 1.0, 1.0, 1.0))))
+
+    # --- frames ---
+
+    def rotation(self, a: _Attrs) -> tuple[float, ...]:
+        given = [k for k in ORIENTATIONS if k in a.explicit] or [k for k in ORIENTATIONS if k in a.values]
+        if "fullinertia" in a.explicit:
+            given.append("fullinertia")
+        if len(given) > 1:
+            a.fail(f"gives more than one orientation ({', '.join(given)}); keep one")
+        if not given or given[0] == "fullinertia":
+            return (1.0, 0.0, 0.0, 0.0)
+        kind = given[0]
+        if kind == "quat":
+            q = a.floats("quat", 4)
+            if np.linalg.norm(q) == 0:
+                a.fail("quat is zero; give a unit quaternion (w x y z)")
+            return tuple(q)
+        if kind == "axisangle":
+            v = a.floats("axisangle", 4)
+            if np.linalg.norm(v[:3]) == 0:
+                a.fail("axisangle has a zero axis")
+            return matrix_to_quat(axis_angle_matrix(v[:3], v[3] * self.angle))
+        if kind == "euler":
+            r = np.eye(3)
+            for ch, angle in zip(self.eulerseq, a.floats("euler", 3)):
+                step = axis_angle_matrix(np.eye(3)["xyz".index(ch.lower())], angle * self.angle)
+                r = r @ step if ch.islower() else step @ r
+            return matrix_to_quat(r)
+        if kind == "xyaxes":
+            v = np.asarray(a.floats("xyaxes", 6))
+            x, y = v[:3], v[3:]
+            if np.linalg.norm(x) == 0:
+                a.fail("xyaxes has a zero x axis")
+            x = x / np.linalg.norm(x)
+            y = y - x * (x @ y)
+            if np.linalg.norm(y) < 1e-12:
+                a.fail("xyaxes gives parallel x and y axes")
+            y = y / np.linalg.norm(y)
+            return matrix_to_quat(np.column_stack([x, y, np.cross(x, y)]))
+        v = a.floats("zaxis", 3)
+        if np.linalg.norm(v) == 0:
+            a.fail("zaxis is zero")
+        return _z_to(v)
+
+    def pose(self, a: _Attrs) -> Pose:
+        return Pose(tuple(a.floats("pos", 3, (0.0, 0.0, 0.0))), self.rotation(a))
+
+    def contents(self, el, offset: Pose, childclass: str | None, label: str):
+        """(tag, element, pose of the enclosing frames, class) for an element's
+        children, with <frame> elements flattened."""
+        for child in el:
+            tag = local(child.tag)
+            if tag == "frame":
+                cc = child.get("childclass") or childclass
+                fa = self.attrs(child, "frame", f"{label} frame", cc)
+                yield from self.contents(child, offset @ self.pose(fa), cc, label)
+            else:
+                yield tag, child, offset, childclass
+
+
+def _z_to(v) -> tuple[float, ...]:
+    """MuJoCo's mjuu_z2quat: the shortest rotation taking +z to `v`."""
+    v = np.asarray(v, dtype=float)
+    axis = np.cross((0.0, 0.0, 1.0), v)
+    s = float(np.linalg.norm(axis))
+    if s < 1e-10:
+        axis, s = np.array([1.0, 0.0, 0.0]), 0.0
+    else:
+        axis = axis / s
+    angle = math.atan2(s, v[2])
+    return (math.cos(angle / 2), *(axis * math.sin(angle / 2)))
+
+
+def _translation(p) -> np.ndarray:
+    m = np.eye(4)
+    m[:3, 3] = p
+    return m
+
+
+def _motion(kind: str, axis, amount: float) -> np.ndarray:
+    """A DoF's rigid motion about the origin: rotation (hinge) or translation (slide)."""
+    m = np.eye(4)
+    if kind == "hinge":
+        m[:3, :3] = axis_angle_matrix(axis, amount)
+    else:
+        m[:3, 3] = np.asarray(axis) * amount
+    return m
+
+
+class _Tree:
+    """Walks the body tree and builds the Model, in the file's units."""
+
+    def __init__(self, r: _Reader):
+        self.r = r
+        self.links: list[Link] = []
+        self.joints: list[Joint] = []
+        self.sites: dict[str, tuple[str, tuple[float, ...]]] = {}
+        self.names: set[str] = set()
+        self.groups = {tuple(v): k for k, v in (r.meta.joint_dofs.items() if r.meta else ())}
+        self.scale = 1e-300
+
+    def run(self) -> None:
+        roots = []
+        for world in self.r.root.findall("worldbody"):
+            for tag, el, offset, cc in self.r.contents(world, IDENTITY, None, "worldbody"):
+                if tag == "body":
+                    roots.append((el, offset, cc))
+                elif tag in ("geom", "site", "light", "camera"):
+                    self.r.ignored.append(f"worldbody {tag}")
+        for el in self.r.root.iter("body"):
+            pos = _Attrs(self.r, el, f"body {el.get('name')!r}").floats("pos", 3, (0.0, 0.0, 0.0))
+            self.scale = max(self.scale, float(np.linalg.norm(pos)))
+        if len(roots) != 1:
+            self.r.fail("worldbody", f"holds {len(roots)} top-level bodies; scan2sim reads one body tree "
+                                     "(keep the floor and other objects out of the model file)")
+        el, offset, cc = roots[0]
+        self.body(el, offset, None, None, cc)
+
+    def body(self, el, offset: Pose, parent: str | None, parent_pose: Pose | None, childclass: str | None) -> None:
+        name = el.get("name") or self.fresh(f"body{len(self.links) + 1}")
+        label = f"body {name!r}"
+        if name == WORLD or name in self.names:
+            self.r.fail(label, "this name is reserved for the world" if name == WORLD
+                        else "two bodies have this name; rename one")
+        self.names.add(name)
+        cc = el.get("childclass") or childclass
+        if cc is not None and cc not in self.r.classes:
+            self.r.fail(label, f"childclass {cc!r} is not defined in <default>")
+        rel = offset @ self.r.pose(_Attrs(self.r, el, label))
+        parts: dict[str, list] = {"joint": [], "freejoint": [], "inertial": [], "geom": [], "site": [], "body": []}
+        for tag, child, off, ccc in self.r.contents(el, IDENTITY, cc, label):
+            if tag in parts:
+                parts[tag].append((child, off, ccc))
+        free, dofs, frame, correction = self.read_joints(name, label, parts, parent)
+        pose = (parent_pose @ rel if parent_pose is not None else rel) @ correction
+        visuals, collisions = self.geoms(name, label, parts["geom"])
+        self.links.append(Link(name, pose, self.inertial(label, parts["inertial"]), visuals, collisions))
+        if not free:
+            self.joints.append(self.joint(name, parent, dofs, frame))
+        for site, off, ccc in parts["site"]:
+            sa = self.r.attrs(site, "site", f"{label} site {site.get('name')!r}", ccc)
+            if site.get("name"):
+                self.sites[site.get("name")] = (name, tuple(off.transform_point(sa.floats("pos", 3, (0, 0, 0)))))
+        for child, off, ccc in parts["body"]:
+            self.body(child, off, name, pose, ccc)
+
+    def fresh(self, name: str) -> str:
+        while name in self.names:
+            name += "_"
+        return name
+
+    def read_joints(self, body: str, label: str, parts: dict, parent: str | None):
+        """(free?, DoFs, joint frame relative to the link, link frame at q = 0
+        relative to MuJoCo's body frame at qpos0)."""
+        free = bool(parts["freejoint"])
+        specs = []
+        for k, (el, off, cc) in enumerate(parts["joint"]):
+            jname = el.get("name") or f"{body}_joint{k}"
+            a = self.r.attrs(el, "joint", f"{label} joint {jname!r}", cc)
+            kind = a.choice("type", ("hinge", "slide", "ball", "free"), "hinge")
+            if kind == "ball":
+                a.fail("ball joints are not supported; replace it with three hinge joints at the same pos "
+                       "(axes 1 0 0, 0 1 0 and 0 0 1)")
+            if kind == "free":
+                free = True
+                continue
+            axis = off.rotation @ np.asarray(a.floats("axis", 3, (0.0, 0.0, 1.0)))
+            if np.linalg.norm(axis) < 1e-12:
+                a.fail("axis is zero; give the direction the joint moves along")
+            axis = axis / np.linalg.norm(axis)
+            specs.append((jname, kind, off.transform_point(a.floats("pos", 3, (0.0, 0.0, 0.0))), axis, a))
+        if free and (parent is not None or specs):
+            self.r.fail(label, "a free joint must be the only joint of a body directly in <worldbody>")
+        if free or not specs:
+            return free, [], IDENTITY, IDENTITY
+        hinges = [s for s in specs if s[1] == "hinge"]
+        p = (hinges or specs)[0][2]
+        g = np.eye(4)
+        dofs = []
+        for jname, kind, pos, axis, a in specs:
+            if kind == "hinge":
+                miss = float(np.linalg.norm(np.cross(pos - p, axis)))
+                if miss > HINGE_TOLERANCE * max(self.scale, float(np.linalg.norm(pos)), float(np.linalg.norm(p))):
+                    a.fail(f"its axis misses the pos of joint {hinges[0][0]!r} by {miss:.3g}; the hinges of one "
+                           "body must turn about one point (give them the same pos)")
+            moved = g[:3, :3] @ axis
+            if kind == "hinge" and np.linalg.norm(np.cross(g[:3, 3], moved)) > HINGE_TOLERANCE * self.scale:
+                a.fail("a slide joint before it has a non-zero ref, which moves this hinge's axis off the joint "
+                       "centre; set ref='0' on the slide")
+            dof, ref = self.dof(jname, kind, moved, a)
+            dofs.append(dof)
+            g = g @ _motion(kind, axis, -ref)
+        # MuJoCo places bodies at qpos0 = ref; undo the refs to get the Model's zero pose.
+        tp = _translation(p)
+        correction = Pose.from_matrix(tp @ g @ np.linalg.inv(tp))
+        frame = Pose.from_matrix(tp @ np.linalg.inv(g))
+        name = self.groups.get(tuple(d.name for d in dofs), dofs[-1].name)
+        q = self.r.extra("joint_frames", name)
+        if q is not None:
+            turn = Pose((0.0, 0.0, 0.0), tuple(q))
+            frame = frame @ turn
+            for d in dofs:
+                d.axis = tuple(float(v) for v in turn.rotation.T @ np.asarray(d.axis))
+        return False, dofs, frame, correction
+
+    def dof(self, name: str, kind: str, axis, a: _Attrs) -> tuple[Dof, float]:
+        angle = self.r.angle if kind == "hinge" else 1.0
+        limited = a.choice("limited", ("true", "false", "auto"), "auto")
+        lower = upper = None
+        if limited == "true" or (limited == "auto" and self.r.autolimits and "range" in a):
+            lower, upper = (v * angle for v in a.floats("range", 2, (0.0, 0.0)))
+        effort = None
+        frc = a.choice("actuatorfrclimited", ("true", "false", "auto"), "auto")
+        if frc == "true" or (frc == "auto" and self.r.autolimits and "actuatorfrcrange" in a):
+            lo, hi = a.floats("actuatorfrcrange", 2, (0.0, 0.0))
+            if not lo == -hi:
+                a.fail(f"actuatorfrcrange {lo:g} {hi:g} is not symmetric; scan2sim keeps one effort limit, "
+                       "give -e e")
+            effort = hi
+        velocity = None
+        if self.r.meta:
+            velocity = self.r.meta.dof_extras.get(name, {}).get("velocity")
+        dof = Dof(name, kind, tuple(float(v) for v in axis), lower, upper, effort,
+                  None if velocity is None else float(velocity),
+                  damping=a.number("damping", 0.0), stiffness=a.number("stiffness", 0.0),
+                  spring_reference=a.number("springref", 0.0) * angle, armature=a.number("armature", 0.0),
+                  friction=a.number("frictionloss", 0.0))
+        return dof, a.number("ref", 0.0) * angle
+
+    def joint(self, child: str, parent: str | None, dofs: list[Dof], frame: Pose) -> Joint:
+        parent = parent or WORLD
+        if dofs:
+            return Joint(self.groups.get(tuple(d.name for d in dofs), dofs[-1].name), parent, child, dofs, frame)
+        fixed = self.r.extra("fixed_joints", child)
+        if fixed is None:
+            return Joint(f"{child}_fixed", parent, child)
+        try:
+            return Joint(str(fixed["name"]), parent, child, [], Pose(tuple(fixed["xyz"]), tuple(fixed["quat"])))
+        except (KeyError, TypeError, ValueError) as e:
+            self.r.fail(f"custom text {EXTRAS_TEXT!r}", f"is damaged ({e}); re-export the model")
+
+    def inertial(self, label: str, els: list) -> Inertial | None:
+        if not els:
+            return None
+        if len(els) > 1:
+            self.r.fail(label, "has more than one <inertial>")
+        el, off, _ = els[0]
+        a = _Attrs(self.r, el, f"{label} inertial")
+        mass = a.number("mass", None)
+        if mass is None:
+            a.fail("has no mass")
+        if ("fullinertia" in a) == ("diaginertia" in a):
+            a.fail("needs exactly one of diaginertia and fullinertia")
+        pose = self.r.pose(a)
+        if "fullinertia" in a:
+            t = Inertial(mass, (0, 0, 0), tuple(a.floats("fullinertia", 6))).tensor
+        else:
+            t = np.diag(a.floats("diaginertia", 3))
+        frame = off @ pose
+        r = frame.rotation
+        return Inertial.from_tensor(mass, frame.xyz, r @ t @ r.T)
+
+    def geoms(self, body: str, label: str, els: list) -> tuple[list[Visual], list[Collision]]:
+        visuals, collisions = [], []
+        for k, (el, off, cc) in enumerate(els):
+            name = el.get("name") or f"{body}_geom{k}"
+            a = self.r.attrs(el, "geom", f"{label} geom {name!r}", cc)
+            name = self.r.extra("geom_names", name, name)
+            shape, pose = self.shape(a)
+            pose = off @ pose
+            contype, conaffinity, group = (int(a.number(key, d)) for key, d in (("contype", 1), ("conaffinity", 1),
+                                                                                 ("group", 0)))
+            material = self.material(a, name)
+            if contype or conaffinity:
+                friction = a.floats("friction", (1, 2, 3))
+                collisions.append(Collision(name, shape, pose, None if friction is None else friction[0]))
+                if group > 2:
+                    continue
+            visuals.append(Visual(name, shape, pose, material))
+        return visuals, collisions
+
+    def shape(self, a: _Attrs):
+        kind = a.get("type") or ("mesh" if "mesh" in a else "sphere")
+        if kind in UNSUPPORTED_GEOMS:
+            a.fail(f"{kind} geoms are not supported in a body; use a mesh, box, sphere, cylinder or capsule")
+        if kind == "mesh":
+            mesh = self.r.meshes.get(a.get("mesh", ""))
+            if mesh is None:
+                a.fail(f"mesh {a.get('mesh')!r} is not defined in <asset>")
+            return Mesh(mesh.path, mesh.scale), self.r.pose(a)
+        if kind not in ("box", "sphere", "cylinder", "capsule"):
+            a.fail(f"geom type {kind!r} is unknown")
+        size = a.floats("size", (1, 2, 3), (0.0, 0.0, 0.0))
+        pose = self.r.pose(a)
+        half = None
+        if "fromto" in a and kind != "sphere":
+            v = np.asarray(a.floats("fromto", 6))
+            # MuJoCo turns z towards from - to: the same solid as to - from, a different frame.
+            axis = v[:3] - v[3:]
+            if np.linalg.norm(axis) == 0:
+                a.fail("fromto gives the same start and end point")
+            pose = Pose(tuple((v[:3] + v[3:]) / 2), _z_to(axis))
+            half = float(np.linalg.norm(axis)) / 2
+        need = {"sphere": 1, "capsule": 1 if half else 2, "cylinder": 1 if half else 2, "box": 2 if half else 3}[kind]
+        if len(size) < need:
+            a.fail(f"a {kind} needs {need} size number(s), found {len(size)}")
+        if kind == "sphere":
+            return Sphere(size[0]), pose
+        if kind == "box":
+            return Box((2 * size[0], 2 * size[1], 2 * (half if half else size[2]))), pose
+        cls = Cylinder if kind == "cylinder" else Capsule
+        return cls(size[0], 2 * (half if half else size[1])), pose
+
+    def material(self, a: _Attrs, geom: str) -> Material | None:
+        if "material" in a:
+            mat = self.r.materials.get(a.get("material"))
+            if mat is None:
+                a.fail(f"material {a.get('material')!r} is not defined in <asset>")
+            return Material(mat.name, mat.rgba)
+        if "rgba" in a:
+            return Material(f"{geom}_material", tuple(a.floats("rgba", 4)))
+        return None
+
+    def muscles(self) -> list[Muscle]:
+        tendons = {}
+        for el in self.r.root.findall("tendon/spatial"):
+            label = f"tendon {el.get('name')!r}"
+            path = []
+            for child in el:
+                if local(child.tag) != "site":
+                    self.r.fail(label, f"wraps around a <{local(child.tag)}>; scan2sim muscles are paths through "
+                                       "sites only")
+                path.append(child.get("site"))
+            tendons[el.get("name")] = path
+        out = []
+        for el in self.r.root.findall("actuator/*"):
+            tag = local(el.tag)
+            label = f"{tag} {el.get('name')!r}"
+            if tag == "general" and el.get("gaintype") == "muscle":
+                self.r.fail(label, "a general actuator with a muscle gain is not supported; use <muscle>")
+            if tag != "muscle":
+                self.r.ignored.append(f"{tag} actuator")
+                continue
+            out.append(self.muscle(self.r.attrs(el, "muscle", label), tendons, f"muscle{len(out)}"))
+        return out
+
+    def muscle(self, a: _Attrs, tendons: dict, fallback: str) -> Muscle:
+        name = a.explicit.get("name") or fallback
+        tendon = a.get("tendon")
+        if tendon is None:
+            a.fail("does not act on a tendon; scan2sim muscles run along spatial tendons")
+        if tendon not in tendons:
+            a.fail(f"tendon {tendon!r} is not a spatial tendon of this file")
+        gear = a.floats("gear", (1, 2, 3, 4, 5, 6), (1.0,))
+        if gear[0] != 1.0 or any(gear[1:]):
+            a.fail("gear other than 1 is not supported; scale force instead")
+        force = a.number("force", -1.0)
+        if not force > 0:
+            a.fail("has no force (MuJoCo's default scales it from the body's inertia); give force= in the file's units")
+        r0, r1 = a.floats("range", 2, MUSCLE_RANGE)
+        lr0, lr1 = a.floats("lengthrange", 2, (0.0, 0.0))
+        if not (r1 > r0 and lr1 > lr0):
+            a.fail("needs range and lengthrange, each with max > min (MuJoCo computes a missing lengthrange "
+                   "at compile time, which scan2sim cannot); give lengthrange='min max'")
+        l0 = (lr1 - lr0) / (r1 - r0)
+        lt = lr0 - r0 * l0
+        extra = self.r.extra("muscles", name, {})
+        try:
+            # The writer's exact values, when the file still says the same.
+            x0, xt = float(extra["optimal_fiber_length"]), float(extra["tendon_slack_length"])
+            if math.isclose(x0, l0, rel_tol=1e-9) and abs(xt - lt) <= 1e-9 * (abs(lt) + l0):
+                l0, lt = x0, xt
+        except (KeyError, TypeError, ValueError):
+            pass
+        points = []
+        for site in tendons[tendon]:
+            if site not in self.sites:
+                a.fail(f"its tendon passes site {site!r}, which is not on a body")
+            body, pos = self.sites[site]
+            points.append(MusclePoint(body, pos))
+        return Muscle(name, points, force, l0, lt, float(extra.get("pennation_angle", 0.0)),
+                      a.number("vmax", 1.5))
+
+
+def read_mjcf(path: str | Path, units: Units | None = None, allow_outside_paths: bool = False,
+              model_dir: str | Path | None = None) -> Model:
+    """Read an MJCF file into an SI Model. `units` overrides the unit system the
+    file records (MJCF has none: a foreign file in mm and g needs MM_G)."""
+    path = Path(path)
+    r = _Reader(path, parse_xml(path, "MJCF"), model_dir, allow_outside_paths)
+    tree = _Tree(r)
+    tree.run()
+    muscles = tree.muscles()
+    file_units = units or (r.meta.units if r.meta else SI)
+    meta = dict(r.extras.get("model_meta", {}))
+    meta.update(source=str(path), source_units=file_units.name)
+    if r.ignored:
+        meta["ignored"] = sorted(set(r.ignored))
+    name = r.root.get("model") or (r.meta.model_name if r.meta else None) or path.stem
+    return from_units(Model(name, tree.links, tree.joints, muscles, meta), file_units)
