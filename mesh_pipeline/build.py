@@ -25,7 +25,8 @@ from .staging import staged_dir
 CUTICLE = Material("cuticle", (0.55, 0.35, 0.2, 1.0))
 
 
-def load_parts(parts_dir: str | Path) -> dict[str, trimesh.Trimesh]:
+def load_parts(parts_dir: str | Path) -> tuple[dict[str, trimesh.Trimesh], float]:
+    """The part meshes and the smallest voxel size they were made at."""
     parts_dir = Path(parts_dir)
     summary = Summary.read(parts_dir)
     out = {}
@@ -38,10 +39,10 @@ def load_parts(parts_dir: str | Path) -> dict[str, trimesh.Trimesh]:
         if not is_closed(mesh):
             raise UserError(f"{path}: part {p.name!r} is not watertight; re-run scan2sim mesh")
         out[p.name] = mesh
-    return out
+    return out, min(summary.voxel_size_m)
 
 
-def link_frames(spec: RigSpec, meshes: dict[str, trimesh.Trimesh]) -> dict[str, np.ndarray]:
+def link_frames(spec: RigSpec, meshes: dict[str, trimesh.Trimesh], voxel: float) -> dict[str, np.ndarray]:
     """4x4 link frame per part (model frame): the root at its centre of mass, the
     others at their joint centre along their bone axis."""
     frames = {spec.root: np.eye(4)}
@@ -50,17 +51,18 @@ def link_frames(spec: RigSpec, meshes: dict[str, trimesh.Trimesh]) -> dict[str, 
         child, parent = meshes[name], meshes[p.parent]
         centre = p.centre
         if centre is None:
-            centre = contact_centre(child, parent)
+            centre = contact_centre(child, parent, tol=0.5 * voxel)
             if centre is None:
                 centre = closest_approach(child, parent)
         frames[name] = frame_along(bone_axis(child, centre), centre)
     return frames
 
 
-def build_model(parts: dict[str, trimesh.Trimesh], spec: RigSpec, mesh_dir: Path, collision: str | None = None) -> Model:
+def build_model(parts: dict[str, trimesh.Trimesh], spec: RigSpec, mesh_dir: Path, collision: str | None = None,
+                voxel: float = 1e-5) -> Model:
     check_tree(spec, set(parts))
     densities = part_densities({n: float(m.volume) for n, m in parts.items()}, spec.density, spec.masses, spec.groups)
-    frames = link_frames(spec, parts)
+    frames = link_frames(spec, parts, voxel)
     kind = collision or spec.collision
     links = []
     order = [spec.root] + [n for n in parts if n != spec.root]
@@ -87,9 +89,9 @@ def build_model_dir(parts_dir: str | Path, rig: str | Path, out: str | Path, col
     from scan2sim.exporters.units import units_named
     u = units_named(units)
     spec = load_rig(rig)
-    parts = load_parts(parts_dir)
+    parts, voxel = load_parts(parts_dir)
     with tempfile.TemporaryDirectory(prefix="scan2sim-build-") as tmp, staged_dir(out, force=force) as stage:
-        model = build_model(parts, spec, Path(tmp), collision)
+        model = build_model(parts, spec, Path(tmp), collision, voxel)
         write_model_json(model, stage)
         for fmt, name in (("sdf", "model.sdf"), ("mjcf", "model.xml")):
             if fmt not in formats:

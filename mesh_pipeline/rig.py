@@ -140,13 +140,23 @@ def check_tree(spec: RigSpec, available: set[str] | None = None) -> None:
             raise _err(src, f"part(s) {', '.join(extra)} are not rigged; give each a parent under parts")
 
 
-def contact_centre(child: trimesh.Trimesh, parent: trimesh.Trimesh, tol: float | None = None) -> np.ndarray | None:
-    """Centroid of the child's vertices lying on (within `tol` of) the parent's vertices."""
-    if tol is None:
-        tol = 1.5 * float(np.mean(child.edges_unique_length))
-    d, _ = cKDTree(parent.vertices).query(child.vertices, distance_upper_bound=tol)
-    near = child.vertices[np.isfinite(d)]
-    return near.mean(0) if len(near) else None
+def contact_centre(child: trimesh.Trimesh, parent: trimesh.Trimesh, tol: float) -> np.ndarray | None:
+    """Centroid of the child's surface area lying on the parent's surface (within `tol`)."""
+    # Only vertices near the parent's vertices can qualify; the exact distance is to its surface.
+    d, _ = cKDTree(parent.vertices).query(child.vertices, distance_upper_bound=tol + float(
+        np.max(parent.edges_unique_length)))
+    candidates = np.nonzero(np.isfinite(d))[0]
+    if not len(candidates):
+        return None
+    _, dist, _ = trimesh.proximity.closest_point(parent, child.vertices[candidates])
+    on = candidates[dist <= tol]
+    if not len(on):
+        return None
+    # Weight by vertex area so a finely meshed corner does not pull the centre.
+    weights = np.zeros(len(child.vertices))
+    np.add.at(weights, child.faces.ravel(), np.repeat(child.area_faces / 3, 3))
+    w = weights[on]
+    return (child.vertices[on] * w[:, None]).sum(0) / w.sum()
 
 
 def closest_approach(child: trimesh.Trimesh, parent: trimesh.Trimesh) -> np.ndarray:
