@@ -63,7 +63,13 @@ def pose_from_world(m4: np.ndarray) -> Pose:
 
 
 def quat_matrix(q) -> np.ndarray:
-    return quat_to_matrix(q)
+    """Rotation of a stored (float32) quaternion; snapped when it is an axis
+    permutation, which build_scene stores and float32 cannot hold exactly."""
+    m = quat_to_matrix(q)
+    snapped = np.round(m)
+    if np.allclose(m, snapped, atol=1e-6, rtol=0) and abs(np.linalg.det(snapped) - 1.0) < 1e-9:
+        return snapped
+    return m
 
 
 def axis_letter(axis) -> tuple[str, float] | None:

@@ -74,7 +74,12 @@ def bone_frames(arm_world: np.ndarray, bone) -> tuple[np.ndarray, np.ndarray]:
     joint[:3, 3] = bm[:3, 3]
     link = np.eye(4)
     link[:3, :3] = rot @ quat_matrix(tuple(p.link_rotation))
-    link[:3, 3] = bm[:3, :3] @ np.asarray(p.link_offset, dtype=float) + bm[:3, 3]
+    # Offsets scale with the armature; a rig's float32 bone matrix is orthonormal only to
+    # ~1e-7, which must not leak into the offset (the exporters' chain folding is exact).
+    stretch = rot.T @ bm[:3, :3]
+    if np.allclose(stretch, np.eye(3), atol=1e-5, rtol=0):
+        stretch = np.eye(3)
+    link[:3, 3] = rot @ stretch @ np.asarray(p.link_offset, dtype=float) + bm[:3, 3]
     return joint, link
 
 

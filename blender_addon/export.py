@@ -1,0 +1,39 @@
+"""Rig -> files, without UI: refuse when the check list has errors, gather into a
+temporary folder, write all or nothing (the exporters stage their output), and
+optionally validate the result."""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+from scan2sim.exporters.formats import format_of, write_model
+from scan2sim.exporters.model import ModelError
+from scan2sim.exporters.units import units_named
+
+from .check import check_rig
+from .gather import GatherSettings, gather_model
+
+
+def refuse_on_errors(arm) -> list:
+    issues = check_rig(arm)
+    errors = [i for i in issues if i.severity == "ERROR"]
+    if errors:
+        shown = "; ".join(i.message for i in errors[:3])
+        more = f" (and {len(errors) - 3} more, see the Check panel)" if len(errors) > 3 else ""
+        raise ModelError(f"export refused: rig {arm.name!r} has {len(errors)} error(s): {shown}{more}")
+    return issues
+
+
+def export_rig(arm, path: str | Path, fmt: str | None = None, units: str = "si", validate: bool = False):
+    """Write the rig's Model to `path`; returns (written path, validation results)."""
+    refuse_on_errors(arm)
+    fmt = format_of(path, fmt)
+    with tempfile.TemporaryDirectory(prefix="scan2sim_export_") as tmp:
+        model = gather_model(arm, GatherSettings(Path(tmp)))
+        out = write_model(model, path, fmt, units_named(units))
+    results = []
+    if validate:
+        from .validate import validate_file
+        results = validate_file(out, fmt)
+    return out, results

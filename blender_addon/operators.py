@@ -1,0 +1,658 @@
+"""bpy.ops.scan2sim.*: thin operators over the scene/gather/check/export
+functions. Every one is undoable and reports bad input as one sentence."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import bpy
+import mathutils
+import numpy as np
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty, IntProperty, StringProperty
+
+from scan2sim.errors import UserError
+
+from . import props
+from .check import _mirror_name, check_scene, mirror_pairs
+from .frames import matrix_np, quat_matrix
+from .gather import bone_frames, rig_objects
+from .limits import sync_limits
+from .meshio import load_mesh_file, mesh_arrays, new_mesh_data
+from .scene import bone_parent_matrix, build_scene
+
+MESH_EXTENSIONS = (".stl", ".obj", ".ply")
+UNITS = [("AUTO", "From file", "The unit system the file records (SI when it records none)"),
+         ("si", "SI (m, kg)", ""), ("mm-g", "mm and g", "Foreign files written in millimetres and grams")]
+
+
+def active_rig(context):
+    ob = context.object
+    if ob is not None and ob.type == "ARMATURE":
+        return ob
+    if ob is not None and ob.parent is not None and ob.parent.type == "ARMATURE":
+        return ob.parent
+    return None
+
+
+def active_bone(context):
+    arm = active_rig(context)
+    if arm is None:
+        return None, None
+    return arm, arm.data.bones.active
+
+
+def selected_bones(arm) -> list:
+    out = []
+    for b in arm.data.bones:
+        pb = arm.pose.bones.get(b.name)
+        sel = getattr(pb, "select", None) if pb is not None and hasattr(pb, "select") else getattr(b, "select", False)
+        if sel:
+            out.append(b)
+    return out
+
+
+def scoped_bones(arm, scope: str) -> list:
+    if scope == "ALL":
+        return list(arm.data.bones)
+    bones = selected_bones(arm)
+    if not bones and arm.data.bones.active is not None:
+        bones = [arm.data.bones.active]
+    return bones
+
+
+class _Op:
+    bl_options = {"REGISTER", "UNDO"}
+
+    def execute(self, context):
+        try:
+            return self.run(context) or {"FINISHED"}
+        except UserError as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+
+
+class SCAN2SIM_OT_import_model(_Op, bpy.types.Operator):
+    """Import a model directory, model.json, SDF, MJCF or URDF as an armature with meshes"""
+
+    bl_idname = "scan2sim.import_model"
+    bl_label = "Import model"
+    filepath: StringProperty(subtype="FILE_PATH")
+    filter_glob: StringProperty(default="*.json;*.sdf;*.xml;*.urdf", options={"HIDDEN"})
+    units: EnumProperty(name="Units", items=UNITS, default="AUTO")
+    model_dir: StringProperty(name="Model folder", subtype="DIR_PATH",
+                              description="Folder mesh paths must stay inside (default: the file's folder)")
+    allow_outside_paths: BoolProperty(name="Allow meshes outside", default=False)
+
+    def invoke(self, context, event):
+        context.window_manager.fileselect_add(self)
+        return {"RUNNING_MODAL"}
+
+    def run(self, context):
+        from scan2sim.exporters.formats import read_model
+        from scan2sim.exporters.units import units_named
+        if not self.filepath:
+            raise UserError("import: give a file (model.json, .sdf, .xml or .urdf)")
+        units = None if self.units == "AUTO" else units_named(self.units)
+        model = read_model(self.filepath, units=units, allow_outside_paths=self.allow_outside_paths,
+                           model_dir=self.model_dir or None)
+        arm = build_scene(model, context.collection)
+        for ob in context.view_layer.objects:
+            ob.select_set(False)
+        arm.select_set(True)
+        context.view_layer.objects.active = arm
+        self.report({"INFO"}, f"imported {model.name}: {len(model.links)} links, {len(model.dofs)} DoFs")
+
+
+class SCAN2SIM_OT_import_meshes(_Op, bpy.types.Operator):
+    """Import a folder of segment meshes (STL, OBJ, PLY), one object per file"""
+
+    bl_idname = "scan2sim.import_meshes"
+    bl_label = "Import segment meshes"
+    directory: StringProperty(subtype="DIR_PATH")
+    scale: FloatProperty(name="Scale", default=1.0, description="File units to metres")
+
+    def invoke(self, context, event):
+        context.window_manager.fileselect_add(self)
+        return {"RUNNING_MODAL"}
+
+    def run(self, context):
+        folder = Path(self.directory)
+        files = sorted(p for p in folder.glob("*") if p.suffix.lower() in MESH_EXTENSIONS) if folder.is_dir() else []
+        if not files:
+            raise UserError(f"import meshes: no STL, OBJ or PLY files in {folder}; pick the folder that holds them")
+        for f in files:
+            verts, tris = load_mesh_file(f, (self.scale,) * 3)
+            ob = bpy.data.objects.new(f.stem, new_mesh_data(f.stem, verts, tris))
+            context.collection.objects.link(ob)
+            props.ensure_object(ob)
+        self.report({"INFO"}, f"imported {len(files)} meshes")
+
+
+class SCAN2SIM_OT_import_scan(_Op, bpy.types.Operator):
+    """Run the mesh pipeline on a scan or label volume and import its part meshes"""
+
+    bl_idname = "scan2sim.import_scan"
+    bl_label = "Import scan"
+    filepath: StringProperty(subtype="FILE_PATH")
+    directory_out: StringProperty(name="Output folder", subtype="DIR_PATH")
+
+    def run(self, context):
+        try:
+            from scan2sim.mesh_pipeline.pipeline import mesh_volume
+        except ImportError as e:
+            raise UserError(f"import scan needs the mesh pipeline and its packages ({e.name} is missing); "
+                            "run `scan2sim mesh` outside Blender and import the part meshes") from None
+        out = Path(self.directory_out or Path(self.filepath).with_suffix("")) / "meshes"
+        mesh_volume(self.filepath, out)
+        return bpy.ops.scan2sim.import_meshes(directory=str(out))
+
+
+class SCAN2SIM_OT_add_link(_Op, bpy.types.Operator):
+    """Add a bone (a link) for a mesh: head at the joint centre, mesh parented to it, world placement kept"""
+
+    bl_idname = "scan2sim.add_link"
+    bl_label = "Add link"
+    mesh: StringProperty(name="Mesh", description="Object to make a link of (default: the active object)")
+    rig: StringProperty(name="Rig", description="Armature to add to (default: the active rig, else a new one)")
+    parent: StringProperty(name="Parent bone", description="Blank: a root link")
+    head: FloatVectorProperty(name="Joint centre", size=3, subtype="TRANSLATION")
+    use_head: BoolProperty(name="Use joint centre", default=False,
+                           description="Off: the joint sits at the mesh's bounding-box centre")
+    tail: FloatVectorProperty(name="Bone tip", size=3, subtype="TRANSLATION")
+    use_tail: BoolProperty(default=False)
+    link_name: StringProperty(name="Link name", description="Default: the mesh's name")
+
+    def run(self, context):
+        ob = bpy.data.objects.get(self.mesh) if self.mesh else context.object
+        if ob is None or ob.type not in {"MESH"}:
+            raise UserError("add link: choose a mesh object (select it or pass mesh=NAME)")
+        arm = bpy.data.objects.get(self.rig) if self.rig else active_rig(context)
+        if arm is None or arm.type != "ARMATURE":
+            data = bpy.data.armatures.new(self.rig or "rig")
+            arm = bpy.data.objects.new(self.rig or "rig", data)
+            context.collection.objects.link(arm)
+            arm.scan2sim_rig.uid = props.new_uid()
+            arm.scan2sim_rig.model_name = arm.name
+            arm.show_in_front = True
+        if self.parent and self.parent not in arm.data.bones:
+            raise UserError(f"add link: rig {arm.name!r} has no bone {self.parent!r}; add the parent first")
+        corners = np.array([ob.matrix_world @ mathutils.Vector(c) for c in ob.bound_box])
+        head = np.array(self.head) if self.use_head else 0.5 * (corners.max(0) + corners.min(0))
+        size = float(np.linalg.norm(corners.max(0) - corners.min(0))) or 1e-3
+        tail = np.array(self.tail) if self.use_tail else head + np.array([0.0, 0.5 * size, 0.0])
+        inv_arm = np.linalg.inv(matrix_np(arm.matrix_world))
+        name = self.link_name or ob.name
+        prev_active = context.view_layer.objects.active
+        context.view_layer.objects.active = arm
+        mode = arm.mode
+        bpy.ops.object.mode_set(mode="EDIT")
+        try:
+            eb = arm.data.edit_bones.new(name[:63])
+            eb.head = (inv_arm @ np.append(head, 1.0))[:3]
+            eb.tail = (inv_arm @ np.append(tail, 1.0))[:3]
+            if self.parent:
+                eb.parent = arm.data.edit_bones[self.parent]
+            bone_name = eb.name
+        finally:
+            bpy.ops.object.mode_set(mode="OBJECT" if mode == "EDIT" else mode)
+        bone = arm.data.bones[bone_name]
+        p = props.ensure_link(bone)
+        p.link_name = name
+        world = matrix_np(ob.matrix_world)
+        ob.parent = arm
+        ob.parent_type = "BONE"
+        ob.parent_bone = bone_name
+        ob.matrix_parent_inverse = mathutils.Matrix.Identity(4)
+        ob.matrix_basis = mathutils.Matrix((np.linalg.inv(bone_parent_matrix(arm, bone)) @ world).tolist())
+        props.ensure_object(ob)
+        arm.data.bones.active = bone
+        context.view_layer.objects.active = prev_active if prev_active is not None else arm
+
+
+class SCAN2SIM_OT_add_dof(_Op, bpy.types.Operator):
+    """Add a degree of freedom to the active bone's joint"""
+
+    bl_idname = "scan2sim.add_dof"
+    bl_label = "Add DoF"
+    axis: EnumProperty(name="Axis", items=[(a, a, "") for a in "XYZ"], default="X",
+                       description="Bone axis the DoF turns about")
+    type: EnumProperty(name="Type", items=props.DOF_TYPES, default="hinge")
+    name: StringProperty(name="Name")
+    lower: FloatProperty(name="Lower", default=0.0)
+    upper: FloatProperty(name="Upper", default=0.0)
+    limited: BoolProperty(name="Limited", default=False)
+
+    def run(self, context):
+        arm, bone = active_bone(context)
+        if bone is None:
+            raise UserError("add DoF: make a bone of the rig active first")
+        p = props.ensure_link(bone)
+        # Axes in the joint frame; the button picks a bone axis.
+        axis = quat_matrix(tuple(p.joint_rotation)).T @ np.eye(3)["XYZ".index(self.axis)]
+        d = p.dofs.add()
+        d.name = self.name or f"joint_{p.link_name}_{self.axis.lower()}{len(p.dofs)}"
+        d.type = self.type
+        d.axis = axis
+        d.limited = self.limited
+        d.lower, d.upper = self.lower, self.upper
+        p.active_dof = len(p.dofs) - 1
+        sync_limits(arm, bone.name)
+
+
+class SCAN2SIM_OT_remove_dof(_Op, bpy.types.Operator):
+    """Remove the active DoF of the active bone"""
+
+    bl_idname = "scan2sim.remove_dof"
+    bl_label = "Remove DoF"
+    index: IntProperty(default=-1, description="-1: the active DoF")
+
+    def run(self, context):
+        arm, bone = active_bone(context)
+        if bone is None or not bone.scan2sim.dofs:
+            raise UserError("remove DoF: the active bone has no DoFs")
+        p = bone.scan2sim
+        i = self.index if self.index >= 0 else p.active_dof
+        if not 0 <= i < len(p.dofs):
+            raise UserError(f"remove DoF: index {i} is out of range (0..{len(p.dofs) - 1})")
+        p.dofs.remove(i)
+        p.active_dof = max(0, min(i, len(p.dofs) - 1))
+        sync_limits(arm, bone.name)
+
+
+class SCAN2SIM_OT_move_dof(_Op, bpy.types.Operator):
+    """Move the active DoF up or down: DoFs apply in order, parent side first"""
+
+    bl_idname = "scan2sim.move_dof"
+    bl_label = "Move DoF"
+    direction: EnumProperty(items=[("UP", "Up", ""), ("DOWN", "Down", "")], default="UP")
+
+    def run(self, context):
+        arm, bone = active_bone(context)
+        if bone is None or not bone.scan2sim.dofs:
+            raise UserError("move DoF: the active bone has no DoFs")
+        p = bone.scan2sim
+        i = p.active_dof
+        j = i - 1 if self.direction == "UP" else i + 1
+        if not 0 <= j < len(p.dofs):
+            return {"CANCELLED"}
+        p.dofs.move(i, j)
+        p.active_dof = j
+        sync_limits(arm, bone.name)
+
+
+class SCAN2SIM_OT_sync_limits(_Op, bpy.types.Operator):
+    """Rebuild the limit constraints of the rig's pose bones from their DoFs"""
+
+    bl_idname = "scan2sim.sync_limits"
+    bl_label = "Show limits"
+
+    def run(self, context):
+        arm = active_rig(context)
+        if arm is None:
+            raise UserError("show limits: select a rig")
+        shown = sum(sync_limits(arm, b.name) for b in arm.data.bones)
+        self.report({"INFO"}, f"limits shown on {shown} of {len(arm.data.bones)} bones")
+
+
+class SCAN2SIM_OT_set_masses(_Op, bpy.types.Operator):
+    """Masses by density, or a target mass shared over the chosen links by volume"""
+
+    bl_idname = "scan2sim.set_masses"
+    bl_label = "Set masses"
+    mode: EnumProperty(items=[("DENSITY", "Density", ""), ("MASS", "Target mass", "")], default="DENSITY")
+    density: FloatProperty(name="Density", min=0.0, default=1000.0)
+    mass: FloatProperty(name="Target mass", min=0.0, default=1e-6, precision=9)
+    scope: EnumProperty(items=[("SELECTED", "Selected bones", ""), ("ALL", "All bones", "")], default="SELECTED")
+
+    def run(self, context):
+        arm = active_rig(context)
+        if arm is None:
+            raise UserError("set masses: select a rig")
+        bones = scoped_bones(arm, self.scope)
+        if not bones:
+            raise UserError("set masses: no bones selected")
+        if self.mode == "DENSITY":
+            if not self.density > 0:
+                raise UserError("set masses: density must be > 0")
+            for b in bones:
+                props.ensure_link(b).mass_mode = "DENSITY"
+                b.scan2sim.density = self.density
+            return None
+        volumes = _bone_volumes(context, arm, bones)
+        total = sum(volumes.values())
+        if not total > 0:
+            raise UserError("set masses: the chosen bones' meshes enclose no volume; repair them first")
+        for b in bones:
+            p = props.ensure_link(b)
+            p.mass_mode = "MASS"
+            p.mass = self.mass * volumes[b.name] / total
+        return None
+
+
+def _bone_volumes(context, arm, bones) -> dict[str, float]:
+    import trimesh
+    dg = context.evaluated_depsgraph_get()
+    objs = rig_objects(arm)
+    out = {}
+    for b in bones:
+        vol = 0.0
+        for ob in objs.get(b.name, []):
+            if ob.scan2sim.role == "COLLISION":
+                continue
+            ob_eval = ob.evaluated_get(dg)
+            me = ob_eval.to_mesh()
+            try:
+                v, t = mesh_arrays(me)
+            finally:
+                ob_eval.to_mesh_clear()
+            m = matrix_np(ob_eval.matrix_world)
+            vol += abs(trimesh.Trimesh(v, t, process=False).volume * np.linalg.det(m[:3, :3]))
+        out[b.name] = vol
+    return out
+
+
+class SCAN2SIM_OT_set_collision(_Op, bpy.types.Operator):
+    """Collision shape of the chosen links"""
+
+    bl_idname = "scan2sim.set_collision"
+    bl_label = "Set collision shape"
+    kind: EnumProperty(items=props.COLLISION_KINDS, default="MESH")
+    scope: EnumProperty(items=[("SELECTED", "Selected bones", ""), ("ALL", "All bones", "")], default="SELECTED")
+
+    def run(self, context):
+        arm = active_rig(context)
+        if arm is None:
+            raise UserError("set collision: select a rig")
+        for b in scoped_bones(arm, self.scope):
+            props.ensure_link(b).collision = self.kind
+
+
+class SCAN2SIM_OT_mirror(_Op, bpy.types.Operator):
+    """Copy link and joint settings from one side to the other (LFCoxa -> RFCoxa, arm.L -> arm.R)"""
+
+    bl_idname = "scan2sim.mirror"
+    bl_label = "Mirror sides"
+    direction: EnumProperty(items=[("L_TO_R", "Left to right", ""), ("R_TO_L", "Right to left", "")],
+                            default="L_TO_R")
+
+    def run(self, context):
+        arm = active_rig(context)
+        if arm is None:
+            raise UserError("mirror: select a rig")
+        pairs = mirror_pairs(arm)
+        if not pairs:
+            raise UserError("mirror: no left/right bone pairs found (names like LFCoxa/RFCoxa or arm.L/arm.R)")
+        aw = matrix_np(arm.matrix_world)
+        heads = np.array([bone_frames(aw, b)[0][:3, 3] for b in arm.data.bones])
+        centre = 0.5 * (heads.max(0) + heads.min(0))
+        flips = []
+        for axis in range(3):
+            f = np.ones(3)
+            f[axis] = -1
+            flips.append(sum(np.linalg.norm((bone_frames(aw, a)[0][:3, 3] - centre) * f -
+                                            (bone_frames(aw, b)[0][:3, 3] - centre)) for a, b in pairs))
+        reflect = np.diag(np.where(np.arange(3) == int(np.argmin(flips)), -1.0, 1.0))
+        for a, b in pairs:
+            a_left = is_left(props.link_name(a))
+            src, dst = (a, b) if a_left == (self.direction == "L_TO_R") else (b, a)
+            _mirror_bone(arm, aw, src, dst, reflect)
+            sync_limits(arm, dst.name)
+        self.report({"INFO"}, f"mirrored {len(pairs)} bone pairs")
+
+
+def is_left(name: str) -> bool:
+    return re.search(r"^L(?=[A-Z])|[._-]L$|[._-]L[._-]|Left|left", name) is not None
+
+
+def _mirror_bone(arm, aw, src, dst, reflect) -> None:
+    ps, pd = src.scan2sim, props.ensure_link(dst)
+    for attr in ("mass_mode", "density", "mass", "collision", "use_friction", "friction"):
+        setattr(pd, attr, getattr(ps, attr))
+    js, _ = bone_frames(aw, src)
+    jd, _ = bone_frames(aw, dst)
+    old = [(d.type, np.array(d.axis)) for d in pd.dofs]
+    pd.dofs.clear()
+    for i, d in enumerate(ps.dofs):
+        world = js[:3, :3] @ np.asarray(d.axis)
+        # A rotation axis is a pseudo-vector: a mirror flips it; a slide direction mirrors plainly.
+        mirrored = (-reflect @ world) if d.type == "hinge" else reflect @ world
+        axis = jd[:3, :3].T @ mirrored
+        lo, hi = d.lower, d.upper
+        if i < len(old) and old[i][0] == d.type and float(np.dot(old[i][1], axis)) < 0:
+            axis, lo, hi = -axis, -d.upper, -d.lower
+        n = pd.dofs.add()
+        for attr in ("type", "limited", "use_effort", "effort", "use_velocity", "velocity", "damping", "stiffness",
+                     "spring_reference", "armature", "friction"):
+            setattr(n, attr, getattr(d, attr))
+        n.name = _mirror_name(d.name) or d.name + "_mirror"
+        n.axis = axis
+        n.lower, n.upper = lo, hi
+
+
+class SCAN2SIM_OT_zero_pose(_Op, bpy.types.Operator):
+    """Go to the zero pose (clear the pose), or make the current pose the zero pose"""
+
+    bl_idname = "scan2sim.zero_pose"
+    bl_label = "Zero pose"
+    mode: EnumProperty(items=[("RESET", "Go to zero pose", "Clear every bone's pose"),
+                              ("APPLY", "Set current as zero", "The current pose becomes the rest (zero) pose; "
+                                                                "meshes stay where they are")], default="RESET")
+
+    def run(self, context):
+        arm = active_rig(context)
+        if arm is None:
+            raise UserError("zero pose: select a rig")
+        if self.mode == "RESET":
+            for pb in arm.pose.bones:
+                pb.location = (0.0, 0.0, 0.0)
+                pb.rotation_quaternion = (1.0, 0.0, 0.0, 0.0)
+                pb.rotation_euler = (0.0, 0.0, 0.0)
+                pb.rotation_axis_angle = (0.0, 0.0, 1.0, 0.0)
+                pb.scale = (1.0, 1.0, 1.0)
+            return None
+        context.view_layer.update()
+        worlds = {ob.name: ob.matrix_world.copy() for ob in arm.children_recursive}
+        prev = context.view_layer.objects.active
+        context.view_layer.objects.active = arm
+        mode = arm.mode
+        bpy.ops.object.mode_set(mode="POSE")
+        bpy.ops.pose.armature_apply(selected=False)
+        bpy.ops.object.mode_set(mode=mode)
+        context.view_layer.update()
+        for ob in arm.children_recursive:
+            if ob.parent == arm and ob.parent_type == "BONE":
+                bone = arm.data.bones[ob.parent_bone]
+                ob.matrix_parent_inverse = mathutils.Matrix(
+                    (np.linalg.inv(bone_parent_matrix(arm, bone)) @ matrix_np(worlds[ob.name])
+                     @ np.linalg.inv(matrix_np(ob.matrix_basis))).tolist())
+        context.view_layer.objects.active = prev
+
+
+class SCAN2SIM_OT_auto_rig(_Op, bpy.types.Operator):
+    """Auto-rig the selected meshes from a rig spec (YAML) with the mesh pipeline"""
+
+    bl_idname = "scan2sim.auto_rig"
+    bl_label = "Auto-rig"
+    spec: StringProperty(name="Rig spec", subtype="FILE_PATH")
+
+    def run(self, context):
+        try:
+            from scan2sim.mesh_pipeline import rig as rigmod
+        except ImportError as e:
+            raise UserError(f"auto-rig needs the mesh pipeline's packages ({e.name} is missing in Blender's Python); "
+                            "run `scan2sim build` outside Blender and import the model directory") from None
+        build = getattr(rigmod, "rig_meshes", None) or getattr(rigmod, "build_model", None)
+        if build is None:
+            raise UserError("auto-rig: this scan2sim's mesh pipeline has no rig builder yet; "
+                            "use `scan2sim build` and import the model directory")
+        import tempfile
+        import trimesh
+        obs = [o for o in context.selected_objects if o.type == "MESH"]
+        if not obs:
+            raise UserError("auto-rig: select the part meshes first")
+        tmp = Path(tempfile.mkdtemp(prefix="scan2sim_autorig_"))
+        dg = context.evaluated_depsgraph_get()
+        parts = {}
+        for ob in obs:
+            ob_eval = ob.evaluated_get(dg)
+            me = ob_eval.to_mesh()
+            try:
+                v, t = mesh_arrays(me)
+            finally:
+                ob_eval.to_mesh_clear()
+            m = matrix_np(ob_eval.matrix_world)
+            parts[ob.name] = trimesh.Trimesh(v @ m[:3, :3].T + m[:3, 3], t, process=False)
+        model = build(parts, rigmod.load_rig(self.spec), tmp)
+        build_scene(model, context.collection)
+
+
+class SCAN2SIM_OT_show_inertia(_Op, bpy.types.Operator):
+    """Show (or hide) each link's centre of mass and inertia ellipsoid, and the whole body's centre of mass"""
+
+    bl_idname = "scan2sim.show_inertia"
+    bl_label = "Show centre of mass and inertia"
+    COLLECTION = "scan2sim overlays"
+
+    def run(self, context):
+        import tempfile
+        from scan2sim.exporters.model import ModelError
+        from .gather import GatherSettings, gather_model
+        arm = active_rig(context)
+        if arm is None:
+            raise UserError("show inertia: select a rig")
+        name = f"{self.COLLECTION} ({arm.name})"
+        old = bpy.data.collections.get(name)
+        if old is not None:
+            for ob in list(old.objects):
+                bpy.data.objects.remove(ob)
+            bpy.data.collections.remove(old)
+            return None
+        with tempfile.TemporaryDirectory() as tmp:
+            try:
+                model = gather_model(arm, GatherSettings(Path(tmp)))
+            except ModelError as e:
+                raise UserError(f"show inertia: {e}") from None
+        coll = bpy.data.collections.new(name)
+        context.scene.collection.children.link(coll)
+        sphere = bpy.data.meshes.new("scan2sim_unit_sphere")
+        import trimesh
+        s = trimesh.creation.icosphere(subdivisions=2)
+        sphere = new_mesh_data("scan2sim_unit_sphere", s.vertices, s.faces)
+        for lk in model.links:
+            i = lk.inertial
+            if i is None or not i.mass > 0:
+                continue
+            vals, vecs = np.linalg.eigh(i.tensor)
+            # Ellipsoid of uniform density with the same principal moments.
+            a2 = np.maximum(5.0 / (2 * i.mass) * (vals.sum() - 2 * vals), 1e-30)
+            m = lk.pose.matrix @ np.block([[vecs * np.sqrt(a2), np.asarray(i.com)[:, None]], [np.zeros((1, 3)), 1]])
+            ob = bpy.data.objects.new(f"inertia {lk.name}", sphere)
+            ob.matrix_world = mathutils.Matrix(m.tolist())
+            ob.display_type = "WIRE"
+            ob.scan2sim.role = "IGNORE"
+            coll.objects.link(ob)
+        com = bpy.data.objects.new("centre of mass", None)
+        com.empty_display_type = "SPHERE"
+        com.empty_display_size = 0.02 * model.extent()
+        com.location = model.center_of_mass()
+        com.scan2sim.role = "IGNORE"
+        coll.objects.link(com)
+
+
+class SCAN2SIM_OT_check(_Op, bpy.types.Operator):
+    """Check the rig: missing masses, open meshes, zero-length bones, limits, parenting, symmetry, names"""
+
+    bl_idname = "scan2sim.check"
+    bl_label = "Check"
+
+    def run(self, context):
+        issues = check_scene(context.scene, active_rig(context))
+        lint = context.scene.scan2sim.lint
+        lint.clear()
+        for i in issues:
+            item = lint.add()
+            item.severity, item.message, item.object_name, item.bone_name = (
+                i.severity, i.message, i.object_name, i.bone_name)
+        errors = sum(i.severity == "ERROR" for i in issues)
+        self.report({"WARNING"} if errors else {"INFO"},
+                    f"check: {errors} error(s), {len(issues) - errors} warning(s)")
+
+
+class SCAN2SIM_OT_lint_jump(_Op, bpy.types.Operator):
+    """Select the object or bone a check-list line is about"""
+
+    bl_idname = "scan2sim.lint_jump"
+    bl_label = "Jump to"
+    index: IntProperty(default=-1, description="-1: the active line")
+
+    def run(self, context):
+        s = context.scene.scan2sim
+        i = self.index if self.index >= 0 else s.lint_index
+        if not 0 <= i < len(s.lint):
+            raise UserError("jump: no such line in the check list; run Check first")
+        item = s.lint[i]
+        s.lint_index = i
+        if item.object_name:
+            ob = context.scene.objects.get(item.object_name)
+            if ob is None:
+                raise UserError(f"jump: object {item.object_name!r} is gone; run Check again")
+            for o in context.view_layer.objects:
+                o.select_set(False)
+            ob.select_set(True)
+            context.view_layer.objects.active = ob
+        elif item.bone_name:
+            arm = next((o for o in context.scene.objects if o.type == "ARMATURE" and item.bone_name in o.data.bones),
+                       None)
+            if arm is None:
+                raise UserError(f"jump: bone {item.bone_name!r} is gone; run Check again")
+            for o in context.view_layer.objects:
+                o.select_set(False)
+            arm.select_set(True)
+            context.view_layer.objects.active = arm
+            arm.data.bones.active = arm.data.bones[item.bone_name]
+
+
+class SCAN2SIM_OT_export_model(_Op, bpy.types.Operator):
+    """Export the rig to SDF, MJCF, URDF or a model directory (refused while the check list has errors)"""
+
+    bl_idname = "scan2sim.export_model"
+    bl_label = "Export model"
+    filepath: StringProperty(subtype="FILE_PATH")
+    format: EnumProperty(name="Format", items=[("AUTO", "From extension", ""), ("sdf", "SDF", ""),
+                                               ("mjcf", "MJCF", ""), ("urdf", "URDF", ""),
+                                               ("json", "Model directory", "")], default="AUTO")
+    units: EnumProperty(name="Units", items=UNITS[1:], default="si")
+    validate: BoolProperty(name="Validate", default=False,
+                           description="Check the result with the reference parsers")
+
+    def invoke(self, context, event):
+        context.window_manager.fileselect_add(self)
+        return {"RUNNING_MODAL"}
+
+    def run(self, context):
+        from .export import export_rig
+        arm = active_rig(context)
+        if arm is None:
+            raise UserError("export: select the rig (an armature) to export")
+        if not self.filepath:
+            raise UserError("export: give an output path (.sdf, .xml, .urdf or a folder for a model directory)")
+        fmt = None if self.format == "AUTO" else self.format
+        out, results = export_rig(arm, bpy.path.abspath(self.filepath), fmt, self.units, self.validate)
+        failed = [r for r in results if r.ok is False]
+        for r in results:
+            print(f"scan2sim validate: {r.tool}: {'ok' if r.ok else 'skipped' if r.ok is None else 'FAILED'}: "
+                  f"{r.message}")
+        if failed:
+            self.report({"ERROR"}, f"wrote {out}, but validation failed: " +
+                        "; ".join(f"{r.tool}: {r.message}" for r in failed))
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"wrote {out}")
+
+
+
+CLASSES = (SCAN2SIM_OT_import_model, SCAN2SIM_OT_import_meshes, SCAN2SIM_OT_import_scan, SCAN2SIM_OT_add_link,
+           SCAN2SIM_OT_add_dof, SCAN2SIM_OT_remove_dof, SCAN2SIM_OT_move_dof, SCAN2SIM_OT_sync_limits,
+           SCAN2SIM_OT_set_masses, SCAN2SIM_OT_set_collision, SCAN2SIM_OT_mirror, SCAN2SIM_OT_zero_pose,
+           SCAN2SIM_OT_auto_rig, SCAN2SIM_OT_show_inertia, SCAN2SIM_OT_check, SCAN2SIM_OT_lint_jump,
+           SCAN2SIM_OT_export_model)

@@ -1,0 +1,185 @@
+"""The sidebar tab "scan2sim" in the 3D view: Import, Rig, Physics, Check, Export.
+Panels only draw properties and operator buttons; all work is in operators."""
+
+from __future__ import annotations
+
+import bpy
+
+from .operators import active_bone, active_rig
+
+
+class SCAN2SIM_UL_dofs(bpy.types.UIList):
+    def draw_item(self, context, layout, data, item, icon, active_data, active_propname, index=0):
+        row = layout.row(align=True)
+        row.prop(item, "name", text="", emboss=False)
+        row.label(text=item.type)
+        if item.limited:
+            row.label(text=f"[{item.lower:.3g}, {item.upper:.3g}]")
+
+
+class SCAN2SIM_UL_lint(bpy.types.UIList):
+    def draw_item(self, context, layout, data, item, icon, active_data, active_propname, index=0):
+        row = layout.row(align=True)
+        row.label(text=item.message, icon="ERROR" if item.severity == "ERROR" else "INFO")
+        op = row.operator("scan2sim.lint_jump", text="", icon="RESTRICT_SELECT_OFF")
+        op.index = index
+
+
+class _Panel:
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "scan2sim"
+
+
+class SCAN2SIM_PT_import(_Panel, bpy.types.Panel):
+    bl_label = "Import"
+    bl_idname = "SCAN2SIM_PT_import"
+
+    def draw(self, context):
+        col = self.layout.column(align=True)
+        col.operator("scan2sim.import_model", text="Model (SDF, MJCF, URDF, model.json)", icon="IMPORT")
+        col.operator("scan2sim.import_meshes", text="Segment meshes (folder)", icon="MESH_DATA")
+        col.operator("scan2sim.import_scan", text="Scan (mesh pipeline)", icon="TEXTURE")
+
+
+class SCAN2SIM_PT_rig(_Panel, bpy.types.Panel):
+    bl_label = "Rig"
+    bl_idname = "SCAN2SIM_PT_rig"
+
+    def draw(self, context):
+        layout = self.layout
+        arm, bone = active_bone(context)
+        row = layout.row(align=True)
+        row.operator("scan2sim.add_link", icon="BONE_DATA")
+        row.operator("scan2sim.auto_rig", icon="ARMATURE_DATA")
+        if arm is None:
+            layout.label(text="Select a rig (armature) or a mesh to rig")
+            return
+        rig = arm.scan2sim_rig
+        layout.prop(rig, "model_name")
+        layout.prop(rig, "base")
+        row = layout.row(align=True)
+        row.operator("scan2sim.zero_pose", text="Zero pose").mode = "RESET"
+        row.operator("scan2sim.zero_pose", text="Set as zero").mode = "APPLY"
+        row = layout.row(align=True)
+        row.operator("scan2sim.mirror", text="Mirror L→R").direction = "L_TO_R"
+        row.operator("scan2sim.mirror", text="Mirror R→L").direction = "R_TO_L"
+        layout.operator("scan2sim.sync_limits", icon="CON_ROTLIMIT")
+        if bone is None:
+            layout.label(text="Make a bone active to edit its joint")
+            return
+        p = bone.scan2sim
+        box = layout.box()
+        box.label(text=f"Bone {bone.name}", icon="BONE_DATA")
+        box.prop(p, "link_name")
+        box.prop(p, "joint_name")
+        box.prop(p, "parent_link")
+        row = box.row()
+        row.template_list("SCAN2SIM_UL_dofs", "", p, "dofs", p, "active_dof", rows=3)
+        col = row.column(align=True)
+        col.operator_menu_enum("scan2sim.add_dof", "axis", text="", icon="ADD")
+        col.operator("scan2sim.remove_dof", text="", icon="REMOVE")
+        col.operator("scan2sim.move_dof", text="", icon="TRIA_UP").direction = "UP"
+        col.operator("scan2sim.move_dof", text="", icon="TRIA_DOWN").direction = "DOWN"
+        if 0 <= p.active_dof < len(p.dofs):
+            d = p.dofs[p.active_dof]
+            col = box.column()
+            col.prop(d, "type")
+            col.prop(d, "axis")
+            col.prop(d, "limited")
+            sub = col.row(align=True)
+            sub.enabled = d.limited
+            sub.prop(d, "lower")
+            sub.prop(d, "upper")
+            for flag, value in (("use_effort", "effort"), ("use_velocity", "velocity")):
+                sub = col.row(align=True)
+                sub.prop(d, flag, text="")
+                sub2 = sub.row()
+                sub2.enabled = getattr(d, flag)
+                sub2.prop(d, value)
+            for attr in ("damping", "stiffness", "spring_reference", "armature", "friction"):
+                col.prop(d, attr)
+
+
+class SCAN2SIM_PT_physics(_Panel, bpy.types.Panel):
+    bl_label = "Physics"
+    bl_idname = "SCAN2SIM_PT_physics"
+
+    def draw(self, context):
+        layout = self.layout
+        s = context.scene.scan2sim
+        arm, bone = active_bone(context)
+        row = layout.row(align=True)
+        row.prop(s, "default_density")
+        row.operator("scan2sim.set_masses", text="By density").density = s.default_density
+        row = layout.row(align=True)
+        row.prop(s, "target_mass")
+        op = row.operator("scan2sim.set_masses", text="To target")
+        op.mode, op.mass = "MASS", s.target_mass
+        layout.operator_menu_enum("scan2sim.set_collision", "kind", text="Collision shape")
+        layout.operator("scan2sim.show_inertia", icon="SPHERE")
+        if bone is not None:
+            p = bone.scan2sim
+            box = layout.box()
+            box.label(text=f"Link {p.link_name or bone.name}")
+            box.prop(p, "mass_mode")
+            if p.mass_mode == "DENSITY":
+                box.prop(p, "density")
+            else:
+                box.prop(p, "mass")
+            if p.mass_mode == "EXPLICIT":
+                box.prop(p, "com")
+                box.prop(p, "inertia")
+            box.prop(p, "collision")
+            row = box.row(align=True)
+            row.prop(p, "use_friction", text="")
+            sub = row.row()
+            sub.enabled = p.use_friction
+            sub.prop(p, "friction")
+        ob = context.object
+        if ob is not None and ob.type == "MESH":
+            box = layout.box()
+            box.label(text=f"Object {ob.name}", icon="MESH_DATA")
+            box.prop(ob.scan2sim, "role")
+            box.prop(ob.scan2sim, "collision")
+            box.prop(ob.scan2sim, "shape")
+        elif arm is None:
+            layout.label(text="Select a rig to set masses and collisions")
+
+
+class SCAN2SIM_PT_check(_Panel, bpy.types.Panel):
+    bl_label = "Check"
+    bl_idname = "SCAN2SIM_PT_check"
+
+    def draw(self, context):
+        layout = self.layout
+        s = context.scene.scan2sim
+        layout.operator("scan2sim.check", icon="CHECKMARK")
+        if len(s.lint):
+            layout.template_list("SCAN2SIM_UL_lint", "", s, "lint", s, "lint_index", rows=5)
+            layout.operator("scan2sim.lint_jump", text="Jump to selected line")
+        else:
+            layout.label(text="No check results yet" if active_rig(context) is None else "Run Check to list problems")
+
+
+class SCAN2SIM_PT_export(_Panel, bpy.types.Panel):
+    bl_label = "Export"
+    bl_idname = "SCAN2SIM_PT_export"
+
+    def draw(self, context):
+        layout = self.layout
+        s = context.scene.scan2sim
+        layout.prop(s, "export_format")
+        layout.prop(s, "export_units")
+        layout.prop(s, "export_validate")
+        layout.prop(s, "export_path")
+        col = layout.column()
+        col.enabled = active_rig(context) is not None
+        op = col.operator("scan2sim.export_model", icon="EXPORT")
+        op.format, op.units, op.validate, op.filepath = s.export_format, s.export_units, s.export_validate, s.export_path
+        if active_rig(context) is None:
+            layout.label(text="Select a rig to export")
+
+
+CLASSES = (SCAN2SIM_UL_dofs, SCAN2SIM_UL_lint, SCAN2SIM_PT_import, SCAN2SIM_PT_rig, SCAN2SIM_PT_physics,
+           SCAN2SIM_PT_check, SCAN2SIM_PT_export)
