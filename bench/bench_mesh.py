@@ -1,0 +1,185 @@
+"""Mesh pipeline benchmark at the published scale (a 362 x 1048 x 1638 uint8
+synthetic fly, 621 M voxels) or smaller with --scale (per axis). Each step is
+timed against its one-call baseline in the same process, with peak memory
+(resident set of this process and its workers, sampled).
+
+    python bench/bench_mesh.py --scale 0.5
+
+Steps: read TIFF slices; binarize (ours: threshold + per-slice and 3-D hole
+filling with fill_voids + component removal with cc3d; baseline: scipy's
+binary_fill_holes + label); marching cubes (ours: z slabs in 2 processes,
+stitched; baseline: one skimage call on the whole volume); decimation to 1 %
+(fast-simplification) and repair (pymeshfix)."""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import psutil
+
+from scan2sim.mesh_pipeline import synthetic
+
+FULL = (362, 1048, 1638)
+
+
+class Peak:
+    """Peak resident memory of this process and its children while the block runs."""
+
+    def __enter__(self):
+        self.proc = psutil.Process()
+        self.base = self._rss()
+        self.peak = self.base
+        self._stop = threading.Event()
+        self._t = threading.Thread(target=self._run, daemon=True)
+        self._t.start()
+        self.t0 = time.perf_counter()
+        return self
+
+    def _rss(self) -> int:
+        total = self.proc.memory_info().rss
+        for c in self.proc.children(recursive=True):
+            try:
+                total += c.memory_info().rss
+            except psutil.NoSuchProcess:
+                pass
+        return total
+
+    def _run(self):
+        while not self._stop.wait(0.05):
+            self.peak = max(self.peak, self._rss())
+
+    def __exit__(self, *exc):
+        self.seconds = time.perf_counter() - self.t0
+        self._stop.set()
+        self._t.join()
+        self.peak = max(self.peak, self._rss())
+        self.gb = self.peak / 1e9
+
+
+def fly_volume(shape, seed: int = 0) -> tuple[np.ndarray, tuple[float, float, float]]:
+    """The synthetic insect's shapes stretched to `shape`, uint8 with noise, built slab by slab."""
+    extent = np.array(synthetic.SHAPE) * synthetic.VOXEL
+    spacing = tuple(float(e / n) for e, n in zip(extent, shape))
+    out = np.empty(shape, np.uint8)
+    rng = np.random.default_rng(seed)
+    shapes = synthetic.shapes()
+    ys, xs = np.arange(shape[1]) * spacing[1], np.arange(shape[2]) * spacing[2]
+    for z0 in range(0, shape[0], 8):
+        z1 = min(z0 + 8, shape[0])
+        best = np.full((z1 - z0, shape[1], shape[2]), np.inf, np.float32)
+        zs = np.arange(z0, z1) * spacing[0]
+        for s in shapes:
+            lo, hi = _bounds(s)
+            if zs[-1] < lo[2] or zs[0] > hi[2]:
+                continue
+            yi = np.nonzero((ys >= lo[1]) & (ys <= hi[1]))[0]
+            xi = np.nonzero((xs >= lo[0]) & (xs <= hi[0]))[0]
+            if not len(yi) or not len(xi):
+                continue
+            zz, yy, xx = np.meshgrid(zs, ys[yi], xs[xi], indexing="ij")
+            d = synthetic._sdf(s, np.stack([xx, yy, zz], -1)).astype(np.float32)
+            sub = best[:, yi[0]:yi[-1] + 1, xi[0]:xi[-1] + 1]
+            np.minimum(sub, d, out=sub)
+        occ = np.clip(0.5 - best / min(spacing), 0, 1)
+        grey = synthetic.BACKGROUND + (synthetic.CUTICLE - synthetic.BACKGROUND) * occ
+        grey += rng.integers(-12, 13, grey.shape)
+        out[z0:z1] = np.clip(grey, 0, 255).astype(np.uint8)
+    return out, spacing
+
+
+def _bounds(s):
+    if s.kind == "ellipsoid":
+        r = max(s.b)
+        return np.asarray(s.a) - r - 2e-5, np.asarray(s.a) + r + 2e-5
+    return (np.minimum(s.a, s.b) - s.radius - 2e-5, np.maximum(s.a, s.b) + s.radius + 2e-5)
+
+
+def report(name, ours, base=None):
+    line = f"{name:<34} {ours.seconds:8.2f} s  peak {ours.gb:6.2f} GB"
+    if base is not None:
+        line += f"   baseline {base.seconds:8.2f} s  peak {base.gb:6.2f} GB   speed-up x{base.seconds / ours.seconds:.2f}"
+    print(line, flush=True)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--scale", type=float, default=1.0, help="per-axis scale of the 362x1048x1638 volume")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--no-baseline", action="store_true", help="skip the one-call baselines")
+    args = ap.parse_args(argv)
+    import tifffile
+    from scipy import ndimage
+    from skimage.measure import marching_cubes
+
+    from scan2sim.mesh_pipeline.binarize import BinarizeOptions, binarize
+    from scan2sim.mesh_pipeline.clean import keep_components
+    from scan2sim.mesh_pipeline.decimate import decimate
+    from scan2sim.mesh_pipeline.repair import repair
+    from scan2sim.mesh_pipeline.surface import marching_cubes_chunked, to_trimesh
+    from scan2sim.mesh_pipeline.volume import read_volume
+
+    shape = tuple(max(8, int(round(n * args.scale))) for n in FULL)
+    print(f"volume {shape} = {np.prod(shape) / 1e6:.0f} M voxels, {args.workers} workers, "
+          f"{psutil.cpu_count()} CPUs", flush=True)
+    data, spacing = fly_volume(shape)
+    tmp = Path(tempfile.mkdtemp(prefix="bench_mesh_"))
+    try:
+        for z, img in enumerate(data):
+            tifffile.imwrite(tmp / f"s{z:04d}.tif", img)
+        del data
+        with Peak() as p:
+            vol = read_volume(tmp, spacing=spacing)
+        report(f"read {shape[0]} TIFF slices", p)
+        data = vol.data
+        opts = BinarizeOptions(threshold=115, min_component=1000)
+        with Peak() as ours:
+            mask = binarize(data, opts)
+            mask = keep_mask = mask
+        base = None
+        if not args.no_baseline:
+            with Peak() as base:
+                m = data >= 115
+                m = ndimage.binary_fill_holes(m)
+                lab, n = ndimage.label(m)
+                sizes = np.bincount(lab.ravel())
+                sizes[0] = 0
+                m = lab == int(np.argmax(sizes))
+                del lab
+            print(f"  masks agree on {np.mean(m == keep_mask) * 100:.4f} % of voxels")
+            del m
+        report("binarize (fill_voids + cc3d)", ours, base)
+        field = np.where(mask, np.float32(0.5), np.float32(-0.5))
+        del mask
+        with Peak() as ours:
+            v, f = marching_cubes_chunked(field, 0.0, slabs=2 * args.workers, workers=args.workers, progress=False)
+        base = None
+        if not args.no_baseline:
+            with Peak() as base:
+                v1, f1, _, _ = marching_cubes(field, 0.0, method="lewiner")
+            assert len(f1) == len(f) and len(v1) == len(v), "chunked surface differs from the one-call surface"
+            del v1, f1
+        report(f"marching cubes, {args.workers} processes", ours, base)
+        del field
+        with Peak() as p:
+            mesh = keep_components(to_trimesh(v, f, spacing), keep=1)
+        report(f"clean ({len(f) / 1e6:.2f} M faces)", p)
+        with Peak() as p:
+            small = decimate(mesh, ratio=0.01)
+        report(f"decimate to 1 % ({len(small.faces)} faces)", p)
+        with Peak() as p:
+            fixed = repair(small, "body")
+        report(f"repair (watertight {fixed.is_watertight})", p)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
