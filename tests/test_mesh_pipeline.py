@@ -66,7 +66,7 @@ def test_estimated_joint_centres_sit_where_segments_meet(run):
     for name, centre in run["truth"]["joint_centres"].items():
         # The generator's centre is the capsule's end point; the estimate is the
         # centre of the contact patch, at most about a segment radius away.
-        assert np.linalg.norm(np.subtract(model.link(name).pose.xyz, centre)) < 60e-6, name
+        assert np.linalg.norm(np.subtract(model.link(name).pose.xyz, centre)) < 45e-6, name
 
 
 def test_sdf_and_mjcf_pass_the_reference_parsers(run):
