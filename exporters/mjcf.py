@@ -33,6 +33,8 @@ MUJOCO_MIN_INERTIA = 1e-14
 MUJOCO_MIN_MASS = 1e-15
 """mjMINVAL: MuJoCo refuses moving bodies lighter than this."""
 _EXTRA_DOF_FIELDS = ("velocity",)
+LOCKED_RANGE = 1e-9
+"""Half width (relative, in the file's units) of the range written for a locked DoF."""
 VISUAL_GROUP = 1
 COLLISION_GROUP = 3
 """Hidden by default in MuJoCo's viewer, so collision shapes do not cover the visual meshes."""
@@ -78,6 +80,14 @@ def _too_light(model: Model, units: Units) -> None:
         names = ", ".join(f"{w} ({m})" for w, m in problems[:5]) + (" and more" if len(problems) > 5 else "")
         raise ModelError(f"MuJoCo refuses masses below {MUJOCO_MIN_MASS:g} and principal moments of inertia below "
                          f"{MUJOCO_MIN_INERTIA:g}, and {len(problems)} link(s) are below them: {names}; {fix}")
+
+
+def _mujoco_range(lower: float, upper: float) -> tuple[float, float]:
+    """A locked DoF (lower == upper) gets a sliver of range: MuJoCo needs lower < upper."""
+    if lower < upper:
+        return lower, upper
+    w = LOCKED_RANGE * max(1.0, abs(lower))
+    return lower - w, upper + w
 
 
 class _Names:
@@ -127,8 +137,14 @@ class _Writer:
             self.muscles(_sub(root, "tendon"), _sub(root, "actuator"))
         if m.meta:
             self.extras["model_meta"] = json.loads(json.dumps(m.meta, default=str))
-        meta = Meta(units=self.units, joint_dofs=joint_groups(m), model_name=m.name,
-                    dof_extras=extras_for(m, _EXTRA_DOF_FIELDS))
+        extras = extras_for(m, _EXTRA_DOF_FIELDS)
+        for d in m.dofs:
+            # MuJoCo refuses empty ranges; the exact values travel here.
+            if d.effort == 0.0:
+                extras.setdefault(d.name, {})["effort"] = 0.0
+            if d.limited and d.lower == d.upper:
+                extras.setdefault(d.name, {}).update(lower=d.lower, upper=d.upper)
+        meta = Meta(units=self.units, joint_dofs=joint_groups(m), model_name=m.name, dof_extras=extras)
         _sub(custom, "text", name=META_TEXT, data=meta.to_json())
         _sub(custom, "text", name=EXTRAS_TEXT, data=json.dumps(self.extras, sort_keys=True, separators=(",", ":")))
         if len(self.asset) == 0:
@@ -171,8 +187,8 @@ class _Writer:
             el.set("axis", _vec(r @ np.asarray(d.axis, dtype=float)))
             if d.limited:
                 el.set("limited", "true")
-                el.set("range", _vec((d.lower, d.upper)))
-            if d.effort is not None:
+                el.set("range", _vec(_mujoco_range(d.lower, d.upper)))
+            if d.effort:
                 el.set("actuatorfrclimited", "true")
                 el.set("actuatorfrcrange", _vec((-d.effort, d.effort)))
             for attr, value in (("damping", d.damping), ("stiffness", d.stiffness), ("springref", d.spring_reference),
@@ -217,7 +233,9 @@ class _Writer:
         if key not in self.meshes:
             name = self.names.unique("mesh", Path(key[0]).stem)
             self.meshes[key] = name
-            _sub(self.asset, "mesh", name=name, file=key[0], scale=_vec(shape.scale))
+            # inertia="shell": MuJoCo computes a mesh's volume even when inertiafromgeom is
+            # false and refuses tiny ones; the shell mode does not, and its result is unused.
+            _sub(self.asset, "mesh", name=name, file=key[0], scale=_vec(shape.scale), inertia="shell")
         return self.meshes[key]
 
     def material_asset(self, mat: Material) -> str:

@@ -419,9 +419,12 @@ class _Tree:
                 a.fail(f"actuatorfrcrange {lo:g} {hi:g} is not symmetric; scan2sim keeps one effort limit, "
                        "give -e e")
             effort = hi
-        velocity = None
-        if self.r.meta:
-            velocity = self.r.meta.dof_extras.get(name, {}).get("velocity")
+        extras = self.r.meta.dof_extras.get(name, {}) if self.r.meta else {}
+        velocity = extras.get("velocity")
+        if effort is None and "effort" in extras:
+            effort = float(extras["effort"])
+        if "lower" in extras and "upper" in extras:
+            lower, upper = float(extras["lower"]), float(extras["upper"])
         dof = Dof(name, kind, tuple(float(v) for v in axis), lower, upper, effort,
                   None if velocity is None else float(velocity),
                   damping=a.number("damping", 0.0), stiffness=a.number("stiffness", 0.0),

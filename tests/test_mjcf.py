@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import trimesh
 from hypothesis import HealthCheck, given, settings
 
 mujoco = pytest.importorskip("mujoco")
@@ -18,7 +19,7 @@ from strategies import models  # noqa: E402
 
 from scan2sim.exporters.mjcf import read_mjcf, write_mjcf  # noqa: E402
 from scan2sim.exporters.model import (WORLD, Box, Collision, Cylinder, Dof, Inertial, Joint, Link,  # noqa: E402
-                                      Material, Model, ModelError, Sphere, Visual)
+                                      Material, Mesh, Model, ModelError, Sphere, Visual)
 from scan2sim.exporters.sample import sample_model  # noqa: E402
 from scan2sim.exporters.transforms import IDENTITY, Pose, axis_angle_matrix, quat_to_matrix  # noqa: E402
 from scan2sim.exporters.units import MM_G, SI, Units, to_units  # noqa: E402
@@ -109,7 +110,8 @@ def _check_compiled(path: Path, model: Model, units: Units):
 def test_sample_insect_in_mm_g_compiles_steps_and_matches(insect, tmp_path, capfd):
     path = write_mjcf(insect, tmp_path / "insect.xml", MM_G)
     mj = _check_compiled(path, insect, MM_G)
-    assert "warning" not in capfd.readouterr().out.lower()
+    printed = capfd.readouterr()
+    assert "warning" not in (printed.out + printed.err).lower()
     assert np.allclose(mj.opt.gravity, (0.0, 0.0, -9810.0))
     assert sorted(p.name for p in (tmp_path / "meshes").iterdir()) == ["Abdomen.stl", "Head.stl", "Thorax.stl"]
     text = path.read_text()
@@ -165,21 +167,25 @@ def _odd_model(tmp_path: Path) -> Model:
     arm = Link("arm", Pose.from_rpy((0.3, 0.2, 0.3), (0.0, 0.5, 0.0)), inertial(0.5),
                [Visual("shape", Cylinder(0.02, 0.3), Pose.from_rpy((0, 0, -0.15), (0.2, 0, 0)), other_red)],
                [Collision("shape", Sphere(0.03), friction=0.4)])
-    hand = Link("hand", Pose((0.3, 0.3, 0.1)), inertial(0.1))
+    tiny = tmp_path / "tiny.stl"
+    trimesh.creation.icosphere(radius=1e-6).export(tiny)
+    hand = Link("hand", Pose((0.3, 0.3, 0.1)), inertial(0.1), [Visual("speck", Mesh(str(tiny)))])
     joints = [
-        Joint("tether", WORLD, "base", [Dof("tx", "slide", (1, 0, 0)), Dof("tz", "slide", (0, 0, 1), -0.1, 0.1),
+        Joint("tether", WORLD, "base", [Dof("tx", "slide", (1, 0, 0), effort=0.0),
+                                        Dof("tz", "slide", (0, 0, 1), -0.1, 0.1),
                                         Dof("yaw", "hinge", (0, 0, 1), stiffness=1.5, spring_reference=0.2)],
               Pose.from_rpy((0.05, 0.0, 0.0), (0.0, 0.0, 0.4))),
         Joint("shoulder", "base", "arm", [Dof("sh1", axis=(1, 0, 0), lower=-1, upper=1, effort=3.0, velocity=4.0,
                                               damping=0.1, armature=0.01, friction=0.02),
-                                          Dof("sh2", axis=(0, 1, 0)), Dof("ext", "slide", (0, 0, 1), 0.0, 0.05)],
+                                          Dof("sh2", axis=(0, 1, 0), lower=0.3, upper=0.3),
+                                          Dof("ext", "slide", (0, 0, 1), 0.0, 0.05)],
               Pose.from_rpy((0.0, 0.0, 0.02), (0.4, -0.3, 0.2))),
         Joint("wrist_weld", "arm", "hand", [], Pose.from_rpy((0.01, 0, 0), (0, 0, 0.1))),
     ]
     return Model("odd", [base, arm, hand], joints)
 
 
-def test_tethered_rotated_frames_primitives_and_name_clashes(tmp_path):
+def test_tethered_rotated_frames_primitives_locked_dofs_and_name_clashes(tmp_path):
     model = _odd_model(tmp_path)
     path = write_mjcf(model, tmp_path / "odd.xml")
     mj = _check_compiled(path, model, SI)
@@ -195,6 +201,21 @@ def test_tethered_rotated_frames_primitives_and_name_clashes(tmp_path):
     assert [v.material for v in back.link("arm").visuals] == [Material("paint", (0.5, 0, 0, 1))]
     assert back.link("arm").collisions[0].friction == 0.4 and back.link("base").collisions[0].friction is None
     assert back.dofs[4].velocity is None and back.joint("shoulder").dofs[0].velocity == 4.0
+    # MuJoCo needs lower < upper and a non-empty force range: a locked DoF gets a sliver, effort 0 none.
+    lo, hi = mj.jnt_range[mj.joint("sh2").id]
+    assert lo < 0.3 < hi and hi - lo < 1e-8 and not mj.jnt_actfrclimited[mj.joint("tx").id]
+    assert (back.dofs[4].lower, back.dofs[4].upper, back.dofs[0].effort) == (0.3, 0.3, 0.0)
+
+
+def test_fixed_base(insect, tmp_path):
+    fixed = copy.deepcopy(insect)
+    fixed.joints.append(Joint("anchor", WORLD, "Thorax", [], Pose((0.0, 0.0, 1e-4))))
+    path = write_mjcf(fixed, tmp_path / "fixed.xml", MM_G)
+    mj = _check_compiled(path, fixed, MM_G)
+    assert mj.nq == len(insect.dofs) and mj.body("Thorax").jntnum[0] == 0
+    back = read_mjcf(path)
+    assert back.base == "fixed" and back.joint("anchor").pose == Pose((0.0, 0.0, 1e-4))
+    assert_models_equal(fixed, back)
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -336,12 +357,12 @@ def test_hand_written_mjcf_reads_as_mujoco_compiles_it(tmp_path):
 def test_radian_compiler_and_eulerseq(tmp_path):
     path = tmp_path / "r.xml"
     path.write_text("""<mujoco><compiler angle="radian" eulerseq="ZYX"/><worldbody>
-      <body name="a" euler="0.3 -0.2 0.5"><inertial pos="0 0 0" mass="1" diaginertia="1 1 1"/>
+      <body name="a" euler="0.3 -0.2 0.5"><joint type="free"/><inertial pos="0 0 0" mass="1" diaginertia="1 1 1"/>
         <body name="b" pos="1 0 0"><joint name="j" type="slide" axis="0 0 2" range="-1 2"/>
           <inertial pos="0 0 0" mass="1" diaginertia="1 1 1"/></body></body></worldbody></mujoco>""")
     m = read_mjcf(path)
     mj = mujoco.MjModel.from_xml_path(str(path))
-    assert m.base == "fixed" and m.joint("a_fixed").parent == WORLD
+    assert m.base == "free" and [j.name for j in m.joints] == ["j"]
     assert m.joint("j").dofs[0].lower == -1 and m.joint("j").dofs[0].axis == (0, 0, 1)
     _assert_poses_close({lk.name: lk.pose for lk in m.links}, _mujoco_poses(mj, mj.qpos0), 1.0)
 
