@@ -262,7 +262,7 @@ class _Reader:
         o = el.find(tag)
         if o is None:
             return Pose()
-        w = f"{where}/{local(tag) if tag != JOINT_POSE else 'scan2sim:joint_pose'}"
+        w = f"{where}/{'scan2sim:' if tag.startswith(_NS) else ''}{local(tag)}"
         return Pose.from_rpy(self.floats(o, "xyz", 3, w, (0.0, 0.0, 0.0)), self.floats(o, "rpy", 3, w, (0.0, 0.0, 0.0)))
 
     def geometry(self, el, where: str):

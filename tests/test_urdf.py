@@ -4,7 +4,6 @@ exact round trips, a hand-written foreign URDF, and hostile files."""
 from __future__ import annotations
 
 import dataclasses
-import filecmp
 import math
 import shutil
 import subprocess
@@ -20,20 +19,16 @@ from scan2sim.exporters.checks import check_model
 from scan2sim.exporters.formats import read_model, write_model
 from scan2sim.exporters.model import (WORLD, Box, Capsule, Collision, Cylinder, Dof, Inertial, Joint, Material,
                                       Mesh, Model, ModelError, Sphere, Visual)
-from scan2sim.exporters.sample import sample_model
 from scan2sim.exporters.sidecar import sidecar_path
 from scan2sim.exporters.transforms import Pose, axis_angle_matrix
 from scan2sim.exporters.units import MM_G, SI, to_units
 from scan2sim.exporters.urdf import read_urdf, write_urdf
 
+from modelcompare import assert_models_equal
+
 CHECK_URDF = shutil.which("check_urdf") or "/usr/bin/check_urdf"
 UNITS = [SI, MM_G]
 RTOL = 1e-9
-
-
-@pytest.fixture(scope="module")
-def sample(tmp_path_factory) -> Model:
-    return sample_model(tmp_path_factory.mktemp("sample_src"))
 
 
 def _rot(axis, angle) -> Pose:
@@ -41,7 +36,7 @@ def _rot(axis, angle) -> Pose:
 
 
 def variant(model: Model, base: str) -> Model:
-    """The sample with what the sample lacks: joint frames that differ from link frames
+    """The sample (conftest.py) with what it lacks: joint frames that differ from link frames
     (rotated and offset), a full inertia tensor, every geometry kind, non-uniform mesh
     scale, unlimited hinges and slides, missing effort/velocity, and a fixed or
     tethered base."""
@@ -75,9 +70,6 @@ def variant(model: Model, base: str) -> Model:
 
 # --- comparing models --------------------------------------------------------------------------------------
 
-# tests/modelcompare.py (the lead's assert_models_equal) did not exist when this was
-# written; this private comparison checks every field of the Model.
-
 
 def _close(a, b, where: str, atol: float) -> None:
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
@@ -90,65 +82,21 @@ def _pose(a: Pose, b: Pose, where: str, length: float) -> None:
     _close(a.rotation, b.rotation, f"{where}.rotation", RTOL)
 
 
-def _geometry(a, b, where: str, length: float) -> None:
-    assert type(a) is type(b), f"{where}: {a} vs {b}"
-    if isinstance(a, Mesh):
-        assert filecmp.cmp(a.path, b.path, shallow=False), f"{where}: {a.path} and {b.path} differ"
-        _close(a.scale, b.scale, f"{where}.scale", 0)
-    else:
-        for f in dataclasses.fields(a):
-            _close(getattr(a, f.name), getattr(b, f.name), f"{where}.{f.name}", RTOL * length)
-
-
 def assert_same_model(expected: Model, actual: Model) -> None:
-    length = expected.extent()
+    """The lead's field-by-field comparison, plus what it leaves out: the order and
+    names of links, joints and shapes, materials and collision friction."""
+    assert_models_equal(expected, actual, rtol=RTOL)
     assert expected.name == actual.name
     assert [lk.name for lk in expected.links] == [lk.name for lk in actual.links]
+    assert [(j.name, j.parent, j.child) for j in expected.joints] == [(j.name, j.parent, j.child)
+                                                                     for j in actual.joints]
     for e, a in zip(expected.links, actual.links):
-        w = f"link {e.name}"
-        _pose(e.pose, a.pose, f"{w}.pose", length)
-        assert (e.inertial is None) == (a.inertial is None), w
-        if e.inertial:
-            _close(e.inertial.mass, a.inertial.mass, f"{w}.mass", 0)
-            _close(e.inertial.com, a.inertial.com, f"{w}.com", RTOL * length)
-            _close(e.inertial.inertia, a.inertial.inertia, f"{w}.inertia", RTOL * max(map(abs, e.inertial.inertia)))
-        for kind in ("visuals", "collisions"):
-            ge, ga = getattr(e, kind), getattr(a, kind)
-            assert [g.name for g in ge] == [g.name for g in ga], f"{w}.{kind}"
-            for x, y in zip(ge, ga):
-                _pose(x.pose, y.pose, f"{w}.{x.name}.pose", length)
-                _geometry(x.geometry, y.geometry, f"{w}.{x.name}", length)
-                if kind == "visuals":
-                    assert (x.material is None) == (y.material is None), f"{w}.{x.name}.material"
-                    if x.material:
-                        assert x.material.name == y.material.name
-                        _close(x.material.rgba, y.material.rgba, f"{w}.{x.name}.rgba", 0)
-                else:
-                    assert x.friction == y.friction, f"{w}.{x.name}.friction"
-    assert [j.name for j in expected.joints] == [j.name for j in actual.joints]
+        assert [(v.name, v.material) for v in e.visuals] == [(v.name, v.material) for v in a.visuals], e.name
+        assert [(c.name, c.friction) for c in e.collisions] == [(c.name, c.friction) for c in a.collisions], e.name
     for e, a in zip(expected.joints, actual.joints):
-        w = f"joint {e.name}"
-        assert (e.parent, e.child) == (a.parent, a.child), w
-        _pose(e.pose, a.pose, f"{w}.pose", length)
-        assert [d.name for d in e.dofs] == [d.name for d in a.dofs], w
         for x, y in zip(e.dofs, a.dofs):
-            assert x.type == y.type, f"{w}.{x.name}.type"
-            _close(x.axis, y.axis, f"{w}.{x.name}.axis", RTOL)
             for f in ("lower", "upper", "effort", "velocity"):
-                vx, vy = getattr(x, f), getattr(y, f)
-                assert (vx is None) == (vy is None), f"{w}.{x.name}.{f}: {vx} vs {vy}"
-                if vx is not None:
-                    _close(vx, vy, f"{w}.{x.name}.{f}", 0)
-            for f in ("damping", "stiffness", "spring_reference", "armature", "friction"):
-                _close(getattr(x, f), getattr(y, f), f"{w}.{x.name}.{f}", 0)
-    assert [m.name for m in expected.muscles] == [m.name for m in actual.muscles]
-    for e, a in zip(expected.muscles, actual.muscles):
-        assert [p.link for p in e.points] == [p.link for p in a.points]
-        for p, q in zip(e.points, a.points):
-            _close(p.position, q.position, f"muscle {e.name}", RTOL * length)
-        for f in ("max_isometric_force", "optimal_fiber_length", "tendon_slack_length", "pennation_angle",
-                  "max_contraction_velocity"):
-            _close(getattr(e, f), getattr(a, f), f"muscle {e.name}.{f}", 0)
+                assert (getattr(x, f) is None) == (getattr(y, f) is None), f"{x.name}.{f}"
 
 
 # --- what we write, checked by real tools ------------------------------------------------------------------
@@ -226,9 +174,11 @@ def test_pybullet_loads_the_model_where_it_is(sample, tmp_path, units, base):
 
 
 @pytest.mark.parametrize("units", UNITS, ids=lambda u: u.name)
-def test_pybullet_steps_on_the_ground(sample, tmp_path, units):
-    path = write_urdf(sample, tmp_path / "insect.urdf", units)
-    m = to_units(sample, units)
+@pytest.mark.parametrize("base", ["free", "fixed", "tethered"])
+def test_pybullet_steps_on_the_ground(sample, tmp_path, units, base):
+    model = variant(sample, base) if base != "free" else sample
+    path = write_urdf(model, tmp_path / "insect.urdf", units)
+    m = to_units(model, units)
     client = pybullet.connect(pybullet.DIRECT)
     try:
         pybullet.setGravity(0, 0, -9.81 * units.length, physicsClientId=client)
@@ -236,20 +186,26 @@ def test_pybullet_steps_on_the_ground(sample, tmp_path, units):
         pybullet.setTimeStep(5e-4, physicsClientId=client)
         pybullet.loadURDF(str(Path(pybullet_data.getDataPath()) / "plane.urdf"), globalScaling=units.length,
                           physicsClientId=client)
-        body, index = _load(client, path, m.root.pose)
+        body, index = _load(client, path, m.root.pose if base == "free" else Pose())
         n = len(index) - 1
         pybullet.setJointMotorControlArray(body, list(range(n)), pybullet.VELOCITY_CONTROL, forces=[0.0] * n,
                                            physicsClientId=client)
         for _ in range(1000):
             pybullet.stepSimulation(physicsClientId=client)
-        states = [pybullet.getLinkState(body, i, physicsClientId=client)[0] for i in range(n)]
-        base, _ = pybullet.getBasePositionAndOrientation(body, physicsClientId=client)
-        assert np.isfinite(states).all() and np.isfinite(base).all()
-        if units == MM_G:
+        states = {name: pybullet.getLinkState(body, i, physicsClientId=client)[0] if i >= 0 else
+                  pybullet.getBasePositionAndOrientation(body, physicsClientId=client)[0]
+                  for name, i in index.items()}
+        assert np.isfinite(list(states.values())).all()
+        thorax = np.asarray(states["Thorax"])
+        start = m.link("Thorax").pose.transform_point(m.link("Thorax").inertial.com)
+        if base == "fixed":
+            # the world link made a fixed base: the thorax has not moved at all
+            assert np.allclose(thorax, start, rtol=0, atol=1e-12 * m.extent())
+        elif units == MM_G and base == "free":
             # In mm and g the insect stands where it was put (in SI PyBullet's contact
             # tolerances are too coarse for a 3 mm body, which is why mm-g exists).
-            assert np.linalg.norm(np.subtract(base, m.root.pose.xyz)[:2]) < 0.5 * m.extent()
-            assert 0 < base[2] < 3 * m.root.pose.xyz[2]
+            assert np.linalg.norm((thorax - start)[:2]) < 0.5 * m.extent()
+            assert 0 < thorax[2] < 3 * start[2]
     finally:
         pybullet.disconnect(client)
 
