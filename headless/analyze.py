@@ -61,6 +61,10 @@ def fictive_path(log: RunLog) -> np.ndarray | None:
     return np.column_stack([np.cumsum(vx * dt), np.cumsum(vy * dt), heading])
 
 
+def _cross(a, b) -> float:
+    return float(a[0] * b[1] - a[1] * b[0])
+
+
 def _hull(points: np.ndarray) -> np.ndarray:
     """Convex hull, counter-clockwise (monotone chain)."""
     pts = sorted(map(tuple, points))
@@ -70,7 +74,7 @@ def _hull(points: np.ndarray) -> np.ndarray:
     def half(seq):
         out = []
         for p in seq:
-            while len(out) >= 2 and np.cross(np.subtract(out[-1], out[-2]), np.subtract(p, out[-2])) <= 0:
+            while len(out) >= 2 and _cross(np.subtract(out[-1], out[-2]), np.subtract(p, out[-2])) <= 0:
                 out.pop()
             out.append(p)
         return out
@@ -95,7 +99,7 @@ def signed_distance(point: np.ndarray, polygon: np.ndarray) -> float:
     d = min(_segment_distance(point, a, b) for a, b in edges)
     if len(polygon) < 3:
         return -d
-    inside = all(np.cross(b - a, point - a) >= 0 for a, b in edges)
+    inside = all(_cross(b - a, point - a) >= 0 for a, b in edges)
     return d if inside else -d
 
 

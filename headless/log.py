@@ -125,8 +125,8 @@ class LogWriter:
         if "ball/rotation" in b:
             b["ball/rotation"].append(obs.ball_rotation)
             b["ball/angular_velocity"].append(obs.ball_angular_velocity)
-        for k in self.header.controller_state:
-            b[f"controller/{k}"].append((controller_state or {}).get(k, np.nan))
+        for k, width in self.header.controller_state.items():
+            b[f"controller/{k}"].append((controller_state or {}).get(k, np.full(width, np.nan)))
         if len(b["times"]) >= self.flush_every:
             self.flush()
 

@@ -118,13 +118,18 @@ def _run(cfg, source, engine) -> RunResult:
     ctrl.setup(engine.dof_names, dt, engine)
     start = {**engine.start_q, **ctrl.start()}
     engine.start_q = start
+    tether = set(engine.tether_dofs)
+    driven = ctrl.driven()
+    locked: list[str] = []
+    if driven is not None:
+        locked = [n for n in engine.dof_names if n not in driven and (n not in tether or cfg.scene.holds_tether)]
+        engine.lock(locked, start)
     engine.build_scene(start, ctrl.postures())
     duration = cfg.duration if cfg.duration is not None else getattr(ctrl, "duration", None)
     if duration is None or duration <= 0:
         raise UserError("give a positive --duration (the controller has no natural length)")
     n_steps = int(round(duration / dt))
     apply = _Apply(engine)
-    tether = set(engine.tether_dofs)
     obs = engine.observe()
     scale = source.model.extent() if source.model is not None else float(np.ptp(obs.link_pos, axis=0).max() or 1.0)
     origin = obs.com.copy()

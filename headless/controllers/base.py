@@ -70,6 +70,10 @@ class Controller:
     def step(self, time: float, obs) -> Action:
         return Action()
 
+    def driven(self) -> set[str] | None:
+        """The DoFs this controller drives, when known before it runs (the rest are held)."""
+        return None
+
     def state_widths(self) -> dict[str, int]:
         return {}
 
@@ -82,3 +86,6 @@ class Controller:
 
 class Passive(Controller):
     kind = "passive"
+
+    def driven(self):
+        return set()

@@ -159,6 +159,9 @@ class Oscillators(Controller):
         return Action(self.dofs, eq, np.zeros_like(eq), k * dt ** 2 / self._inertia, -self.delta * dt / self._inertia,
                       self.max_torque)
 
+    def driven(self):
+        return set(self.dofs)
+
     def state_widths(self):
         return {"phase": len(self.names), "amplitude": len(self.names), "muscle_torque": len(self.muscles),
                 "equilibrium": len(self.muscles)}

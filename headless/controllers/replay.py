@@ -111,6 +111,9 @@ class Replay(Controller):
         self._k = k
         return Action(self.names, self.q[k], self.qd[k], self.kp, self.kd, self.max_torque)
 
+    def driven(self):
+        return set(self.names)
+
     def state_widths(self):
         return {"target_position": len(self.names)}
 

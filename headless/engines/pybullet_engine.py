@@ -208,6 +208,9 @@ class PyBulletEngine:
                      "position": [float(v) for v in centre]}
 
     # -- control -----------------------------------------------------------------------------------------
+    def lock(self, names: list[str], q: dict[str, float]):
+        """PyBullet's joint motors are already constraints: the runner's PD hold locks these."""
+
     def reset(self, q: dict[str, float] | None = None):
         q = self.start_q if q is None else q
         for name, k in self._dof_col.items():

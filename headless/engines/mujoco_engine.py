@@ -1,0 +1,327 @@
+"""MuJoCo: an MJCF file, with the scene (floor or ball, projectiles, contact pairs)
+added through MjSpec. Body geoms collide with the scene but not with each other
+(contype 2 / conaffinity 1 against the scene's 1 / 2), as in PyBullet, unless a pair is
+asked for. PD position control is the PyBullet-equivalent law (docs/simulation.md):
+τ = I (Kp (q* − q) / dt² + Kd (q̇* − q̇) / dt), I the DoF's effective inertia at the
+start posture, 1 / diag(M⁻¹). Values crossing this interface are SI."""
+
+from __future__ import annotations
+
+import numpy as np
+import mujoco
+
+from scan2sim.errors import UserError
+from scan2sim.exporters.units import gravity
+
+from ..scene import Physics, Scene
+from ..source import ModelSource
+from .base import Observation, ball_centre_under
+
+BODY_TYPE, BODY_AFFINITY = 2, 1
+SCENE_TYPE, SCENE_AFFINITY = 1, 2
+STIFF_STEPS = 2
+"""Locks are stiff constraints: time constant of this many steps (MuJoCo's floor)."""
+PARK = 1e3
+"""Projectiles wait this many body lengths away until thrown."""
+
+
+class MuJoCoEngine:
+    name = "mujoco"
+
+    def __init__(self, source: ModelSource, scene: Scene, physics: Physics):
+        self.source, self.scene, self.physics = source, scene, physics
+        self.u = source.units
+        self.timestep = physics.timestep
+        self.time = 0.0
+        try:
+            self.spec = mujoco.MjSpec.from_file(str(source.path))
+        except Exception as e:
+            raise UserError(f"MuJoCo cannot load model {source.given} ({e}); check it with 'scan2sim validate'") from None
+        opt = self.spec.option
+        opt.timestep = physics.timestep
+        opt.iterations = physics.solver_iterations
+        opt.gravity = gravity(self.u) * physics.gravity / 9.81
+        for g in self.spec.geoms:
+            if g.contype or g.conaffinity:
+                g.contype, g.conaffinity = BODY_TYPE, BODY_AFFINITY
+        self._compile()
+        self._index()
+        self.start_q = {n: 0.0 for n in self.dof_names}
+        self.ball = None
+        self._projectiles = []
+
+    def _compile(self):
+        try:
+            self.m = self.spec.compile()
+        except Exception as e:
+            raise UserError(f"MuJoCo cannot compile model {self.source.given} with its scene ({e})") from None
+        self.d = mujoco.MjData(self.m)
+
+    def _index(self):
+        m, model = self.m, self.source.model
+        joints = {}
+        for j in range(m.njnt):
+            if int(m.jnt_type[j]) in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):
+                name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j)
+                if name and not name.startswith("scan2sim_"):
+                    joints[name] = j
+        names = [d.name for d in model.dofs] if model is not None else list(joints)
+        missing = [n for n in names if n not in joints]
+        if missing:
+            raise UserError(f"{self.source.path} lacks the DoFs {', '.join(missing[:5])} its model describes")
+        self.dof_names = names
+        self._jnt = np.array([joints[n] for n in names], dtype=int)
+        self._qadr = m.jnt_qposadr[self._jnt]
+        self._vadr = m.jnt_dofadr[self._jnt]
+        hinge = m.jnt_type[self._jnt] == int(mujoco.mjtJoint.mjJNT_HINGE)
+        self._pos_scale = np.where(hinge, 1.0, self.u.length)
+        self._force_scale = np.where(hinge, self.u.torque, self.u.force)
+        self._col = {n: k for k, n in enumerate(names)}
+        world = model.world_joint if model is not None else None
+        self.tether_dofs = [d.name for d in world.dofs] if world is not None else [
+            n for n in names if "support" in n.lower()]
+        bodies = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b): b for b in range(1, m.nbody)}
+        if model is not None:
+            self.link_names = [lk.name for lk in model.links if lk.name in bodies]
+        else:
+            self.link_names = [n for n in bodies if n and not n.startswith("scan2sim_")]
+        self._body = np.array([bodies[n] for n in self.link_names], dtype=int)
+        self._row = {b: k for k, b in enumerate(self._body)}
+        fly = [b for n, b in bodies.items() if n and not n.startswith("scan2sim_")]
+        self._fly_bodies = np.array(fly, dtype=int)
+        self.total_mass = float(m.body_mass[self._fly_bodies].sum() / self.u.mass)
+        self._ball_jnt = None
+        self._ball_body = bodies.get("scan2sim_ball")
+        if self._ball_body is not None:
+            self._ball_jnt = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"scan2sim_ball_{a}") for a in "xyz"]
+        self._pd = np.zeros(len(names))
+        self._acc = np.zeros(len(names))
+        self._cap = np.zeros(len(names))
+        self._mode = np.zeros(len(names), dtype=int)
+        self._M = np.zeros((m.nv, m.nv))
+        self._inertia = None
+
+    # -- scene -------------------------------------------------------------------------------------------
+    def lock(self, names: list[str], q: dict[str, float]):
+        """Hold DoFs at `q` by equality constraints (solved implicitly with the contacts,
+        like PyBullet's joint motors: tiny distal segments stay stable); takes effect
+        when the scene is built."""
+        self._locks = [(n, q.get(n, 0.0)) for n in names]
+
+    def build_scene(self, start_q, stance_q=None):
+        self.reset(start_q)
+        scene, L = self.scene, self.u.length
+        for name, value in getattr(self, "_locks", []):
+            k = self._col[name]
+            eq = self.spec.add_equality(type=mujoco.mjtEq.mjEQ_JOINT, name1=name,
+                                        data=[value * self._pos_scale[k]] + [0.0] * 11)
+            eq.solref = [STIFF_STEPS * self.timestep, 1.0]
+        if scene.contact_links is not None:
+            keep = set(scene.contact_links)
+            for g in self.spec.geoms:
+                if g.parent.name not in keep:
+                    g.contype = g.conaffinity = 0
+        for a, b in scene.self_collisions:
+            ga, gb = self._collision_geom(a), self._collision_geom(b)
+            self.spec.add_pair(geomname1=ga, geomname2=gb)
+        world = self.spec.worldbody
+        if scene.ball is not None:
+            ball = scene.ball
+            if ball.position is not None:
+                centre = np.asarray(ball.position, dtype=float)
+            else:
+                from ..legs import leg_tips
+                tips = list(leg_tips(self.link_names).values())
+                if not tips:
+                    raise UserError("cannot place the ball under the legs: no tarsal links found by name; "
+                                    "give --ball-position")
+                pts = []
+                for q in stance_q or [start_q]:
+                    self.reset(q)
+                    pts.append(self.link_points(tips))
+                centre = ball_centre_under(np.asarray(pts), ball.radius, ball.press)
+            body = world.add_body(name="scan2sim_ball", pos=centre * L)
+            r, mass = ball.radius * L, ball.mass * self.u.mass
+            body.mass = mass
+            body.inertia = [0.4 * mass * r * r] * 3
+            body.explicitinertial = True
+            for axis, vec in zip("xyz", np.eye(3)):
+                body.add_joint(name=f"scan2sim_ball_{axis}", type=mujoco.mjtJoint.mjJNT_HINGE, axis=vec)
+            body.add_geom(name="scan2sim_ball", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[r, 0, 0],
+                          friction=[ball.friction, 0, 0], condim=3, contype=SCENE_TYPE, conaffinity=SCENE_AFFINITY,
+                          mass=0)
+            self.ball = {"radius": ball.radius, "mass": ball.mass, "friction": ball.friction,
+                         "position": [float(v) for v in centre]}
+        else:
+            z = self._lowest_point()
+            world.add_geom(name="scan2sim_floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 1],
+                           pos=[0, 0, z * L], friction=[scene.friction, 0, 0], condim=3,
+                           contype=SCENE_TYPE, conaffinity=SCENE_AFFINITY)
+        for k, p in enumerate(scene.projectiles):
+            body = world.add_body(name=f"scan2sim_projectile_{k}", pos=[PARK * L, k * L, 0])
+            body.add_freejoint(name=f"scan2sim_projectile_{k}")
+            r = p.radius * L
+            body.mass = p.mass * self.u.mass
+            body.inertia = [0.4 * body.mass * r * r] * 3
+            body.explicitinertial = True
+            body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[r, 0, 0], contype=SCENE_TYPE,
+                          conaffinity=SCENE_AFFINITY, mass=0)
+        if self.physics.contact_softness is not None:
+            for g in self.spec.geoms:
+                g.solref = [self.physics.contact_softness, 1.0]
+        self._compile()
+        self._index()
+        self._pending = sorted(range(len(scene.projectiles)), key=lambda k: scene.projectiles[k].time)
+        self.reset(start_q)
+        self._inertia = self._effective_inertia_now()
+
+    def _collision_geom(self, link: str) -> str:
+        for g in self.spec.geoms:
+            if g.parent.name == link and (g.contype or g.conaffinity):
+                return g.name
+        raise UserError(f"self-collision pair names link {link!r}, which has no collision shape in the model")
+
+    def _lowest_point(self) -> float:
+        m, d = self.m, self.d
+        lows = []
+        for g in range(m.ngeom):
+            if not (m.geom_contype[g] or m.geom_conaffinity[g]):
+                continue
+            centre, half = m.geom_aabb[g, :3], m.geom_aabb[g, 3:]
+            rot = d.geom_xmat[g].reshape(3, 3)
+            lows.append(d.geom_xpos[g][2] + (rot @ centre)[2] - np.abs(rot[2]) @ half)
+        return min(lows) / self.u.length if lows else 0.0
+
+    # -- control -----------------------------------------------------------------------------------------
+    def reset(self, q=None):
+        q = self.start_q if q is None else q
+        d = self.d
+        mujoco.mj_resetData(self.m, d)
+        for name, k in self._col.items():
+            d.qpos[self._qadr[k]] = q.get(name, 0.0) * self._pos_scale[k]
+        for k in range(len(self.scene.projectiles)):
+            self._park(k)
+        self.time = 0.0
+        mujoco.mj_forward(self.m, d)
+
+    def _park(self, k):
+        j = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_JOINT, f"scan2sim_projectile_{k}")
+        if j < 0:
+            return
+        a, v = self.m.jnt_qposadr[j], self.m.jnt_dofadr[j]
+        self.d.qpos[a:a + 7] = [PARK * self.u.length, k * self.u.length, 0, 1, 0, 0, 0]
+        self.d.qvel[v:v + 6] = 0
+
+    def _effective_inertia_now(self) -> np.ndarray:
+        m, d = self.m, self.d
+        mujoco.mj_forward(m, d)
+        eye = np.zeros((m.nv, m.nv))
+        for i in self._vadr:
+            eye[i, i] = 1.0
+        out = np.zeros((m.nv, m.nv))
+        mujoco.mj_solveM(m, d, out, eye)
+        return 1.0 / np.array([out[i, i] for i in self._vadr])
+
+    def columns(self, names):
+        return np.array([self._col[n] for n in names], dtype=int)
+
+    def effective_inertia(self, cols) -> np.ndarray:
+        inertia = self._inertia if self._inertia is not None else self._effective_inertia_now()
+        scale = np.where(self._pos_scale == 1.0, self.u.inertia, self.u.mass)
+        return (inertia / scale)[np.atleast_1d(cols)]
+
+    def set_position_targets(self, cols, q, qd, kp, kd, max_force):
+        """Stores the desired accelerations Kp (q* − q)/dt² + Kd (q̇* − q̇)/dt; `step` turns
+        them into torques through the mass matrix of the PD-driven DoFs, which decouples
+        the DoFs as PyBullet's joint motors do (a per-DoF inertia lets three hinges at one
+        point overshoot together)."""
+        d, dt = self.d, self.timestep
+        s = self._pos_scale[cols]
+        err = q * s - d.qpos[self._qadr[cols]]
+        derr = qd * s - d.qvel[self._vadr[cols]]
+        self._acc[cols] = kp * err / dt ** 2 + kd * derr / dt
+        self._cap[cols] = np.asarray(max_force) * self._force_scale[cols]
+        self._mode[cols] = 1
+
+    def set_torques(self, cols, tau):
+        self._pd[cols] = np.asarray(tau) * self._force_scale[cols]
+        self._mode[cols] = 0
+
+    def step(self):
+        self._throw()
+        m, d = self.m, self.d
+        pd = self._mode == 1
+        tau = self._pd.copy()
+        if pd.any():
+            mujoco.mj_fullM(m, d, self._M)
+            v = self._vadr[pd]
+            t = self._M[np.ix_(v, v)] @ self._acc[pd]
+            tau[pd] = np.clip(t, -self._cap[pd], self._cap[pd])
+        self._applied = tau
+        d.qfrc_applied[self._vadr] = tau
+        mujoco.mj_step(m, d)
+        self.time += self.timestep
+
+    def _throw(self):
+        while self._pending and self.scene.projectiles[self._pending[0]].time <= self.time + 1e-12:
+            k = self._pending.pop(0)
+            p = self.scene.projectiles[k]
+            j = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_JOINT, f"scan2sim_projectile_{k}")
+            a, v = self.m.jnt_qposadr[j], self.m.jnt_dofadr[j]
+            direction = np.asarray(p.direction, dtype=float)
+            direction /= np.linalg.norm(direction)
+            L = self.u.length
+            self.d.qpos[a:a + 3] = (self._com() - direction * p.distance) * L
+            self.d.qpos[a + 3:a + 7] = [1, 0, 0, 0]
+            self.d.qvel[v:v + 3] = direction * p.speed * L
+            self.d.qvel[v + 3:v + 6] = 0
+
+    # -- observation -------------------------------------------------------------------------------------
+    def _com(self) -> np.ndarray:
+        m, d = self.m, self.d
+        b = self._fly_bodies
+        w = m.body_mass[b]
+        return (w[:, None] * d.xipos[b]).sum(0) / max(w.sum(), 1e-300) / self.u.length
+
+    def link_points(self, names):
+        ids = [mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_BODY, n) for n in names]
+        return self.d.xpos[ids] / self.u.length
+
+    def observe(self) -> Observation:
+        m, d, u = self.m, self.d, self.u
+        q = d.qpos[self._qadr] / self._pos_scale
+        qd = d.qvel[self._vadr] / self._pos_scale
+        tau = (d.qfrc_applied[self._vadr] + d.qfrc_actuator[self._vadr]) / self._force_scale
+        n = len(self.link_names)
+        fn, ff, pt, w = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n)
+        f6 = np.zeros(6)
+        for i in range(d.ncon):
+            c = d.contact[i]
+            b1, b2 = m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2]
+            r1, r2 = self._row.get(b1), self._row.get(b2)
+            if r1 is None and r2 is None:
+                continue
+            mujoco.mj_contactForce(m, d, i, f6)
+            frame = c.frame.reshape(3, 3)
+            normal, friction = f6[0] * frame[0], f6[1] * frame[1] + f6[2] * frame[2]
+            # The contact force acts on geom2 along the normal (geom1 -> geom2), on geom1 opposite.
+            for row, sign in ((r2, 1.0), (r1, -1.0)):
+                if row is None:
+                    continue
+                fn[row] += sign * normal
+                ff[row] += sign * friction
+                pt[row] += f6[0] * c.pos
+                w[row] += f6[0]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            pt = np.where(w[:, None] > 0, pt / w[:, None], np.nan)
+        obs = Observation(self.time, q, qd, tau, d.xpos[self._body] / u.length, d.xquat[self._body].copy(),
+                          fn / u.force, ff / u.force, pt / u.length, self._com())
+        if self._ball_jnt is not None:
+            obs.ball_rotation = np.array([d.qpos[m.jnt_qposadr[j]] for j in self._ball_jnt])
+            vel = np.zeros(6)
+            mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, self._ball_body, vel, 0)
+            obs.ball_angular_velocity = vel[:3].copy()
+        return obs
+
+    def close(self):
+        self.m = self.d = None

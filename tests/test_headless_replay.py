@@ -1,0 +1,104 @@
+"""Kinematic replay of real fly walking on NeuroMechFly (read from its SDF) on the
+spherical treadmill, in PyBullet and, through MJCF, in MuJoCo."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from scan2sim.headless.analyze import analyze, gait
+from scan2sim.headless.controllers.replay import Replay
+from scan2sim.headless.log import read_log
+from scan2sim.headless.runner import RunConfig, simulate
+from scan2sim.headless.scene import Scene
+
+DATA = Path("/work/shared/data/neuromechfly")
+SDF = DATA / "sdf" / "neuromechfly_noLimits.sdf"
+ANGLES = DATA / "walking_fly1_joint_angles.csv"
+pytestmark = pytest.mark.skipif(not SDF.exists(), reason="NeuroMechFly data not present")
+
+
+def replay(tmp_path, engine, scene="treadmill", duration=0.2):
+    out = tmp_path / f"{engine}_{scene}_{duration}.h5"
+    simulate(RunConfig(str(SDF), str(out), Replay(ANGLES), engine=engine, units="mm-g", allow_outside_paths=True,
+                       scene=Scene(scene), duration=duration, progress=False))
+    return read_log(out)
+
+
+def tracking_rms(log) -> float:
+    names = log.attrs["controller"]["dofs"]
+    q = np.column_stack([log.joint(n) for n in names])
+    target = log.data["controller/target_position"]
+    # The target logged at step k is reached at step k + 1.
+    return float(np.sqrt(np.mean((q[1:] - target[:-1]) ** 2)))
+
+
+@pytest.fixture(scope="module")
+def pybullet_log(tmp_path_factory):
+    return replay(tmp_path_factory.mktemp("pb"), "pybullet", duration=0.3)
+
+
+def test_pybullet_replay_tracks_and_turns_ball_forward(pybullet_log, tmp_path):
+    log = pybullet_log
+    assert log.attrs["status"] == "finished" and log.attrs["units"] == "SI"
+    assert log.n_steps == 601
+    assert tracking_rms(log) < 0.06
+    # Forward walking pushes the ball's top backwards: rotation about -y.
+    assert log.data["ball/rotation"][-1, 1] < -1e-3
+    summary = analyze(log.path, tmp_path / "an")
+    assert summary["fictive_forward_speed_m_s"] > 0
+    header = (tmp_path / "an" / "gait.csv").read_text().splitlines()[0]
+    assert header == "time_s,LF,LM,LH,RF,RM,RH"
+    assert (tmp_path / "an" / "gait.png").stat().st_size > 1000
+    g = gait(log)
+    assert g.stance.any(0).sum() >= 4  # most legs touch the ball at some point
+    assert not g.stance.all()  # and they lift off
+
+
+def test_everything_logged_in_si(pybullet_log):
+    log = pybullet_log
+    assert log.attrs["total_mass"] == pytest.approx(1e-6, rel=0.05)  # NeuroMechFly weighs 1 mg
+    assert np.ptp(log.data["links/position"][0], axis=0).max() < 5e-3  # a fly is ~3 mm long
+    assert log.attrs["ball"]["radius"] == pytest.approx(4.98e-3)
+    q = log.data["links/quaternion"]
+    np.testing.assert_allclose(np.linalg.norm(q, axis=2), 1.0, atol=1e-6)
+
+
+@pytest.mark.slow
+def test_pybullet_full_replay_and_weight_on_flat_ground(tmp_path):
+    log = replay(tmp_path, "pybullet", duration=1.0)
+    assert tracking_rms(log) < 0.06
+    assert log.data["ball/rotation"][-1, 1] < -1e-2
+    flat = replay(tmp_path, "pybullet", scene="flat", duration=0.3)
+    fz = flat.data["contacts/normal_force"][:, :, 2].sum(1)
+    weight = flat.attrs["total_mass"] * 9.81
+    assert abs(fz[len(fz) // 2:].mean() / weight - 1) < 0.1
+
+
+@pytest.fixture(scope="module")
+def mujoco_log(tmp_path_factory):
+    pytest.importorskip("scan2sim.exporters.mjcf")
+    return replay(tmp_path_factory.mktemp("mj"), "mujoco", duration=0.3)
+
+
+def test_mujoco_replay_through_mjcf_tracks(mujoco_log):
+    log = mujoco_log
+    assert log.attrs["engine"] == "mujoco" and log.attrs["status"] == "finished"
+    assert tracking_rms(log) < 0.06
+
+
+def test_engines_agree(pybullet_log, mujoco_log):
+    a, b = pybullet_log, mujoco_log
+    assert a.dof_names == b.dof_names and a.link_names == b.link_names
+    np.testing.assert_allclose(a.data["links/position"][0], b.data["links/position"][0], atol=1e-7)
+    names = a.attrs["controller"]["dofs"]
+    qa = np.column_stack([a.joint(n) for n in names])
+    qb = np.column_stack([b.joint(n) for n in names])
+    assert np.sqrt(np.mean((qa - qb) ** 2)) < 0.05
+    sa, sb = gait(a).stance, gait(b).stance
+    assert (sa == sb).mean() >= 0.8
+
+
+@pytest.mark.xfail(strict=True, reason="known: in MuJoCo the ball turns backwards (docs/simulation.md)")
+def test_mujoco_ball_turns_forward(mujoco_log):
+    assert mujoco_log.data["ball/rotation"][-1, 1] < -1e-3
