@@ -190,3 +190,29 @@ def mark_dummies(flat_links: list[FlatLink], flat_joints: list[FlatJoint], names
         inc = [j for j in flat_joints if j.child == lk.name]
         out = [j for j in flat_joints if j.parent == lk.name]
         lk.dummy = looks_like_dummy(lk, inc, out)
+    _unmark_unfoldable(flat_links, flat_joints)
+
+
+def _unmark_unfoldable(flat_links: list[FlatLink], flat_joints: list[FlatJoint]) -> None:
+    """Links that merely look like dummies (foreign files) stay links when their chain
+    cannot be one joint, instead of failing the read."""
+    links = {lk.name: lk for lk in flat_links}
+    by_child = {j.child: j for j in flat_joints}
+    chains = []
+    for j in flat_joints:
+        if (j.child in links and links[j.child].dummy) or not (j.parent in links and links[j.parent].dummy):
+            continue
+        chain = [j]
+        while chain[0].parent in links and links[chain[0].parent].dummy:
+            chain.insert(0, by_child[chain[0].parent])
+        chains.append(chain)
+    for chain in chains:
+        # Fold this chain alone, with the parent's joint it may join (see fold).
+        own = {c.child for c in chain[:-1]}
+        alone = [replace(lk, dummy=lk.name in own) for lk in flat_links]
+        host = by_child.get(chain[0].parent)
+        try:
+            fold(alone, chain + ([host] if host is not None else []))
+        except ModelError:
+            for name in own:
+                links[name].dummy = False

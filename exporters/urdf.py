@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import copy
 import math
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -439,31 +438,6 @@ def _check_tree(reader: _Reader, link_names: list[str], joints: list[FlatJoint])
     return roots[0]
 
 
-def _unmark_unfoldable(flat_links: list[FlatLink], flat_joints: list[FlatJoint]) -> None:
-    """Links that merely look like dummies (foreign files) stay links when their chain
-    cannot be one joint, instead of failing the read."""
-    links = {lk.name: lk for lk in flat_links}
-    by_child = {j.child: j for j in flat_joints}
-    chains = []
-    for j in flat_joints:
-        if (j.child in links and links[j.child].dummy) or not (j.parent in links and links[j.parent].dummy):
-            continue
-        chain = [j]
-        while chain[0].parent in links and links[chain[0].parent].dummy:
-            chain.insert(0, by_child[chain[0].parent])
-        chains.append(chain)
-    for chain in chains:
-        # Fold this chain alone, with the parent's joint it may join (see chains.fold).
-        own = {c.child for c in chain[:-1]}
-        alone = [replace(lk, dummy=lk.name in own) for lk in flat_links]
-        host = by_child.get(chain[0].parent)
-        try:
-            fold(alone, chain + ([host] if host is not None else []))
-        except ModelError:
-            for name in own:
-                links[name].dummy = False
-
-
 def _apply_extras(flat_joints: list[FlatJoint], meta: Meta, reader: _Reader) -> None:
     for j in flat_joints:
         if j.dof is None:
@@ -545,7 +519,6 @@ def read_urdf(path: str | Path, units: Units | None = None, allow_outside_paths:
         mark_dummies(flat_links, flat_joints, set(meta.dummy_links))
     else:
         mark_dummies(flat_links, flat_joints, None)
-        _unmark_unfoldable(flat_links, flat_joints)
     links, joints = fold(flat_links, flat_joints, meta.joint_dofs if meta else None, source=reader.source)
     model = Model(root.get("name") or (meta.model_name if meta else None) or path.stem, links, joints,
                   read_muscles_sidecar(path), {"source": str(path), "source_units": file_units.name})
