@@ -198,7 +198,8 @@ def read_log(path: str | Path) -> RunLog:
     if not path.exists():
         raise UserError(f"{path} does not exist; give the run.h5 that 'scan2sim simulate' wrote")
     try:
-        f = h5py.File(path, "r")
+        # No file lock: a log may be read while its run is still writing it.
+        f = h5py.File(path, "r", locking=False)
     except OSError as e:
         raise UserError(f"{path} is not a readable HDF5 file ({e}); it may be damaged beyond its last flush") from None
     with f:

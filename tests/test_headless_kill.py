@@ -1,0 +1,43 @@
+"""A run killed with SIGKILL leaves a log that 'scan2sim analyze' reads."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from scan2sim.headless.log import read_log
+
+DATA = Path("/work/shared/data/neuromechfly")
+SDF = DATA / "sdf" / "neuromechfly_noLimits.sdf"
+pytestmark = pytest.mark.skipif(not SDF.exists(), reason="NeuroMechFly data not present")
+
+
+def test_sigkill_leaves_readable_log(tmp_path):
+    out = tmp_path / "run.h5"
+    cmd = [sys.executable, "-m", "scan2sim.cli", "simulate", str(SDF), "--units", "mm-g", "--allow-outside-paths",
+           "--replay", str(DATA / "walking_fly1_joint_angles.csv"), "--scene", "treadmill", "--out", str(out),
+           "--duration", "1.0", "--flush-interval", "0.005", "--no-progress"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline:
+            if out.exists() and read_log(out).n_steps > 30:
+                break
+            assert proc.poll() is None, "the run ended before it could be killed"
+            time.sleep(0.2)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    log = read_log(out)
+    assert log.attrs["status"] == "running" and 30 < log.n_steps < 2001
+    r = subprocess.run([sys.executable, "-m", "scan2sim.cli", "analyze", str(out), "--out", str(tmp_path / "an"),
+                        "--no-plots"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    rows = (tmp_path / "an" / "gait.csv").read_text().splitlines()
+    assert len(rows) == log.n_steps + 1
