@@ -67,19 +67,20 @@ def _place(el, pose: Pose) -> None:
 
 def _too_light(model: Model, units: Units) -> None:
     """MuJoCo refuses bodies below its numerical floors; an SI insect is below them."""
-    problems = []
+    low = []
     for lk in model.links:
         i = lk.inertial
         smallest = float(np.linalg.eigvalsh(i.tensor).min())
         if smallest < MUJOCO_MIN_INERTIA or i.mass < MUJOCO_MIN_MASS:
-            problems.append((f"link {lk.name!r}", f"mass {i.mass:.3g} and smallest principal moment of inertia "
-                                                  f"{smallest:.3g} in {units.name} units"))
-    if problems:
+            low.append((smallest, i.mass, lk.name))
+    if low:
+        moment, mass, name = min(low)
         fix = ("write the model in mm-g units (--units mm-g)" if units.length < 1e3
                else "make those links larger or merge them into their parents")
-        names = ", ".join(f"{w} ({m})" for w, m in problems[:5]) + (" and more" if len(problems) > 5 else "")
-        raise ModelError(f"MuJoCo refuses masses below {MUJOCO_MIN_MASS:g} and principal moments of inertia below "
-                         f"{MUJOCO_MIN_INERTIA:g}, and {len(problems)} link(s) are below them: {names}; {fix}")
+        raise ModelError(f"MuJoCo refuses bodies lighter than {MUJOCO_MIN_MASS:g} or with a principal moment of "
+                         f"inertia below {MUJOCO_MIN_INERTIA:g}, and in {units.name} units {len(low)} of "
+                         f"{len(model.links)} links are (the smallest, {name!r}, has mass {mass:.3g} and moment "
+                         f"{moment:.3g}); {fix}")
 
 
 def _mujoco_range(lower: float, upper: float) -> tuple[float, float]:

@@ -41,10 +41,10 @@ HINGE_TOLERANCE = 1e-9
 class _Attrs:
     """An element's attributes laid over those of its default class."""
 
-    def __init__(self, reader: "_Reader", el, label: str, defaults: dict | None = None):
+    def __init__(self, reader: "_Reader", attrib, label: str, defaults: dict | None = None):
         self.reader = reader
         self.label = label
-        self.explicit = dict(el.attrib)
+        self.explicit = dict(attrib)
         self.values = {**(defaults or {}), **self.explicit}
 
     def __contains__(self, key: str) -> bool:
@@ -111,7 +111,7 @@ class _Reader:
             self.fail(label, f"class {cls!r} is not defined in <default>")
         d = self.classes[cls]
         defaults = {**d.get("general", {}), **d.get("muscle", {})} if tag == "muscle" else d.get(tag, {})
-        return _Attrs(self, el, label, defaults)
+        return _Attrs(self, el.attrib, label, defaults)
 
     # --- document-wide settings ---
 
@@ -119,8 +119,7 @@ class _Reader:
         c: dict[str, str] = {}
         for el in self.root.findall("compiler"):
             c.update(el.attrib)
-        a = _Attrs(self, self.root, "compiler")
-        a.values = c
+        a = _Attrs(self, c, "compiler")
         self.angle = math.pi / 180 if a.choice("angle", ("degree", "radian"), "degree") == "degree" else 1.0
         self.eulerseq = c.get("eulerseq", "xyz")
         if len(self.eulerseq) != 3 or any(ch not in "xyzXYZ" for ch in self.eulerseq):
@@ -310,7 +309,7 @@ class _Tree:
                 elif tag in ("geom", "site", "light", "camera"):
                     self.r.ignored.append(f"worldbody {tag}")
         for el in self.r.root.iter("body"):
-            pos = _Attrs(self.r, el, f"body {el.get('name')!r}").floats("pos", 3, (0.0, 0.0, 0.0))
+            pos = _Attrs(self.r, el.attrib, f"body {el.get('name')!r}").floats("pos", 3, (0.0, 0.0, 0.0))
             self.scale = max(self.scale, float(np.linalg.norm(pos)))
         if len(roots) != 1:
             self.r.fail("worldbody", f"holds {len(roots)} top-level bodies; scan2sim reads one body tree "
@@ -328,7 +327,7 @@ class _Tree:
         cc = el.get("childclass") or childclass
         if cc is not None and cc not in self.r.classes:
             self.r.fail(label, f"childclass {cc!r} is not defined in <default>")
-        rel = offset @ self.r.pose(_Attrs(self.r, el, label))
+        rel = offset @ self.r.pose(_Attrs(self.r, el.attrib, label))
         parts: dict[str, list] = {"joint": [], "freejoint": [], "inertial": [], "geom": [], "site": [], "body": []}
         for tag, child, off, ccc in self.r.contents(el, IDENTITY, cc, label):
             if tag in parts:
@@ -392,10 +391,12 @@ class _Tree:
             dof, ref = self.dof(jname, kind, moved, a)
             dofs.append(dof)
             g = g @ _motion(kind, axis, -ref)
-        # MuJoCo places bodies at qpos0 = ref; undo the refs to get the Model's zero pose.
-        tp = _translation(p)
-        correction = Pose.from_matrix(tp @ g @ np.linalg.inv(tp))
-        frame = Pose.from_matrix(tp @ np.linalg.inv(g))
+        frame, correction = Pose(tuple(p)), IDENTITY
+        if not np.array_equal(g, np.eye(4)):
+            # MuJoCo places bodies at qpos0 = ref; undo the refs to get the Model's zero pose.
+            tp = _translation(p)
+            correction = Pose.from_matrix(tp @ g @ np.linalg.inv(tp))
+            frame = Pose.from_matrix(tp @ np.linalg.inv(g))
         name = self.groups.get(tuple(d.name for d in dofs), dofs[-1].name)
         q = self.r.extra("joint_frames", name)
         if q is not None:
@@ -450,7 +451,7 @@ class _Tree:
         if len(els) > 1:
             self.r.fail(label, "has more than one <inertial>")
         el, off, _ = els[0]
-        a = _Attrs(self.r, el, f"{label} inertial")
+        a = _Attrs(self.r, el.attrib, f"{label} inertial")
         mass = a.number("mass", None)
         if mass is None:
             a.fail("has no mass")
