@@ -30,9 +30,9 @@ joints, joint frame orientations, renamed geoms and materials, muscle pennation)
 MUSCLE_RANGE = (0.75, 1.05)
 """MuJoCo's default operating range of a muscle, in optimal fibre lengths."""
 ORIENTATIONS = ("quat", "axisangle", "euler", "xyaxes", "zaxis")
-REFUSED = {"include": "inline the included file", "composite": "expand it (compile and save the model in MuJoCo)",
-           "flexcomp": "scan2sim has no deformable bodies", "replicate": "expand it (compile and save the model in MuJoCo)",
-           "attach": "expand it (compile and save the model in MuJoCo)"}
+_EXPAND = "expand it (compile and save the model in MuJoCo)"
+REFUSED = {"include": "inline the included file", "composite": _EXPAND, "replicate": _EXPAND, "attach": _EXPAND,
+           "flexcomp": "scan2sim has no deformable bodies"}
 UNSUPPORTED_GEOMS = ("plane", "hfield", "ellipsoid", "sdf")
 HINGE_TOLERANCE = 1e-9
 """Hinges of one body must turn about one point, to this fraction of the model's size."""
@@ -162,7 +162,8 @@ class _Reader:
             elif el.get("name") == EXTRAS_TEXT:
                 try:
                     self.extras = json.loads(el.get("data", ""))
-                    if not isinstance(self.extras, dict) or not all(isinstance(v, (dict, int)) for v in self.extras.values()):
+                    sections = self.extras.values() if isinstance(self.extras, dict) else [None]
+                    if not all(isinstance(v, (dict, int)) for v in sections):
                         raise ValueError("not an object of objects")
                 except ValueError as e:
                     self.fail(f"custom text {EXTRAS_TEXT!r}", f"is damaged ({e}); re-export the model")

@@ -59,7 +59,8 @@ def _world_poses(model: Model, q: dict[str, float] | None = None) -> dict[str, P
             else:
                 step[:3, 3] = axis * q.get(d.name, 0.0)
             motion = motion @ step
-        out[lk.name] = parent_now @ (parent_zero.inverse() @ lk.pose) @ j.pose @ Pose.from_matrix(motion) @ j.pose.inverse()
+        offset = parent_zero.inverse() @ lk.pose
+        out[lk.name] = parent_now @ offset @ j.pose @ Pose.from_matrix(motion) @ j.pose.inverse()
     return out
 
 
