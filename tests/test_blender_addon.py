@@ -98,9 +98,11 @@ def fingerprint() -> str:
                              if p.type not in ("POINTER", "COLLECTION") and p.identifier != "rna_type")}
 
     for ob in sorted(bpy.data.objects, key=lambda o: o.name):
+        # Read first: Blender 4.2 creates an empty property group on first access (not a user change).
+        own = rna_dump(ob.scan2sim)
         put(ob.name, ob.type, ob.parent.name if ob.parent else None, ob.parent_type, ob.parent_bone,
             [list(r) for r in ob.matrix_basis], [list(r) for r in ob.matrix_parent_inverse], ob.rotation_mode,
-            ob.data.name if ob.data else None, sorted(ob.keys()), rna_dump(ob.scan2sim))
+            ob.data.name if ob.data else None, sorted(ob.keys()), own)
         if ob.type == "MESH":
             co = np.empty(3 * len(ob.data.vertices))
             ob.data.vertices.foreach_get("co", co)
