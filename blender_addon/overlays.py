@@ -1,0 +1,548 @@
+"""Overlay objects keyframed from a run log: contact force arrows, the centre of
+mass (marker, ground projection, trail), the support polygon of the stance feet
+coloured by static stability, joint torque colouring and a time caption.
+
+Everything is plain keyframes on plain objects (plus hook modifiers for the
+support polygon and one frame-change handler for the caption text), so a saved
+.blend replays in any Blender and frames can be rendered in separate processes."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import bpy
+import numpy as np
+from bpy.app.handlers import persistent
+
+RGBA = tuple[float, float, float, float]
+GRAVITY = 9.81
+
+
+@dataclass
+class ArrowStyle:
+    show: bool = True
+    color: RGBA = (0.95, 0.30, 0.02, 1.0)
+    """Total (or normal, when split) force."""
+    friction_color: RGBA = (0.05, 0.45, 1.0, 1.0)
+    split: bool = False
+    """Draw the normal and friction parts as two arrows."""
+    scale: float | None = None
+    """Arrow length per newton (m/N); None: one body weight is half a body length."""
+    threshold: float | None = None
+    """Forces below this (N) draw nothing; None: 1 % of the body weight."""
+    width: float | None = None
+    """Shaft radius (m); None: 1.2 % of the body length."""
+
+
+@dataclass
+class ComStyle:
+    show: bool = True
+    color: RGBA = (0.85, 0.05, 0.85, 1.0)
+    size: float | None = None
+    """Marker radius (m); None: 3 % of the body length."""
+    projection: bool = True
+    trail: bool = True
+    trail_seconds: float | None = None
+    """Sim seconds of trail behind the marker; None: from the start."""
+
+
+@dataclass
+class SupportStyle:
+    show: bool = True
+    inside: RGBA = (0.10, 0.75, 0.25, 0.55)
+    """Colour while the CoM's ground projection lies inside the polygon (statically stable)."""
+    outside: RGBA = (0.95, 0.15, 0.10, 0.55)
+
+
+@dataclass
+class TorqueStyle:
+    show: bool = False
+    max_torque: float | None = None
+    """Torque (N m) that gets the full hot colour; None: the 95th percentile of |torque| in the log."""
+    cold: RGBA = (0.80, 0.80, 0.80, 1.0)
+    hot: RGBA = (0.95, 0.10, 0.05, 1.0)
+
+
+@dataclass
+class CaptionStyle:
+    show: bool = True
+    color: RGBA = (0.02, 0.02, 0.02, 1.0)
+    size: float = 0.045
+    """Text height as a fraction of the picture height."""
+
+
+@dataclass
+class OverlayOptions:
+    arrows: ArrowStyle = field(default_factory=ArrowStyle)
+    com: ComStyle = field(default_factory=ComStyle)
+    support: SupportStyle = field(default_factory=SupportStyle)
+    torque: TorqueStyle = field(default_factory=TorqueStyle)
+    caption: CaptionStyle = field(default_factory=CaptionStyle)
+    weight: float | None = None
+    """Body weight (N) the automatic scales use; None: from the log's total mass."""
+
+    def none(self) -> "OverlayOptions":
+        """The same styles with every overlay off."""
+        for part in (self.arrows, self.com, self.support, self.torque, self.caption):
+            part.show = False
+        return self
+
+
+# -- materials and meshes --------------------------------------------------------------------------------
+
+
+def set_color(material, rgba) -> None:
+    """Colour for Workbench (diffuse colour) and for Cycles/EEVEE (the Principled BSDF, when there is one)."""
+    rgba = tuple(float(c) for c in rgba)
+    material.diffuse_color = rgba
+    if rgba[3] < 1.0:
+        if hasattr(material, "surface_render_method"):
+            material.surface_render_method = "BLENDED"
+        else:
+            material.blend_method = "BLEND"
+    bsdf = _bsdf(material)
+    if bsdf is not None:
+        bsdf.inputs["Base Color"].default_value = rgba
+        bsdf.inputs["Alpha"].default_value = rgba[3]
+
+
+def _bsdf(material):
+    tree = material.node_tree if getattr(material, "use_nodes", True) else None
+    if tree is None:
+        return None
+    return next((n for n in tree.nodes if n.type == "BSDF_PRINCIPLED"), None)
+
+
+def _material(name: str, rgba) -> bpy.types.Material:
+    m = bpy.data.materials.new(name)
+    set_color(m, rgba)
+    return m
+
+
+def key_color(material, frames, colors: np.ndarray) -> None:
+    """Keyframe a material's colour per frame (constant between frames)."""
+    from .replay import set_vector_keys
+    set_vector_keys(material, "diffuse_color", frames, colors, interpolation="CONSTANT")
+    bsdf = _bsdf(material)
+    if bsdf is not None:
+        path = f'nodes["{bsdf.name}"].inputs["Base Color"].default_value'
+        set_vector_keys(material.node_tree, path, frames, colors, interpolation="CONSTANT")
+
+
+def _mesh_object(name: str, verts, faces, material, collection, smooth: bool = False):
+    me = bpy.data.meshes.new(name)
+    me.from_pydata([tuple(v) for v in np.asarray(verts, dtype=float)], [], [tuple(f) for f in faces])
+    me.materials.append(material)
+    if smooth:
+        for p in me.polygons:
+            p.use_smooth = True
+    me.update()
+    ob = bpy.data.objects.new(name, me)
+    collection.objects.link(ob)
+    return ob
+
+
+def _cylinder(sections: int = 16):
+    """Unit radius, from z = 0 to z = 1, capped."""
+    a = 2 * np.pi * np.arange(sections) / sections
+    ring = np.column_stack([np.cos(a), np.sin(a)])
+    verts = np.vstack([np.column_stack([ring, np.zeros(sections)]), np.column_stack([ring, np.ones(sections)])])
+    faces = [(i, (i + 1) % sections, sections + (i + 1) % sections, sections + i) for i in range(sections)]
+    faces += [tuple(reversed(range(sections))), tuple(range(sections, 2 * sections))]
+    return verts, faces
+
+
+def _cone(sections: int = 16):
+    """Base of unit radius at z = 0, tip at z = 1."""
+    a = 2 * np.pi * np.arange(sections) / sections
+    verts = np.vstack([np.column_stack([np.cos(a), np.sin(a), np.zeros(sections)]), [[0, 0, 1]]])
+    faces = [(i, (i + 1) % sections, sections) for i in range(sections)] + [tuple(reversed(range(sections)))]
+    return verts, faces
+
+
+def _sphere(radius: float, rings: int = 10, segments: int = 20):
+    th = np.linspace(0, np.pi, rings + 1)[1:-1]
+    ph = 2 * np.pi * np.arange(segments) / segments
+    verts = [[0, 0, radius]]
+    verts += [[radius * np.sin(t) * np.cos(p), radius * np.sin(t) * np.sin(p), radius * np.cos(t)] for t in th for p in ph]
+    verts.append([0, 0, -radius])
+    faces = [(0, 1 + (j + 1) % segments, 1 + j) for j in range(segments)]
+    for i in range(rings - 2):
+        a, b = 1 + i * segments, 1 + (i + 1) * segments
+        faces += [(a + j, a + (j + 1) % segments, b + (j + 1) % segments, b + j) for j in range(segments)]
+    last = len(verts) - 1
+    a = 1 + (rings - 2) * segments
+    faces += [(a + j, a + (j + 1) % segments, last) for j in range(segments)]
+    return np.asarray(verts), faces
+
+
+def _disc(radius: float, sections: int = 32):
+    a = 2 * np.pi * np.arange(sections) / sections
+    return np.column_stack([radius * np.cos(a), radius * np.sin(a), np.zeros(sections)]), [tuple(range(sections))]
+
+
+def z_to(direction: np.ndarray) -> np.ndarray:
+    """(n, 4) quaternions w, x, y, z turning +z onto unit directions (n, 3)."""
+    d = np.asarray(direction, dtype=float)
+    q = np.column_stack([1.0 + d[:, 2], -d[:, 1], d[:, 0], np.zeros(len(d))])
+    flip = q[:, 0] < 1e-9
+    q[flip] = (0.0, 1.0, 0.0, 0.0)
+    return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
+# -- context ---------------------------------------------------------------------------------------------
+
+
+@dataclass
+class _Ctx:
+    scene: object
+    log: object
+    tl: object
+    collection: object
+    options: OverlayOptions
+    length: float
+    ground: float
+    weight: float
+
+    @property
+    def threshold(self) -> float:
+        t = self.options.arrows.threshold
+        return 0.01 * self.weight if t is None else float(t)
+
+
+def body_weight(log, options: OverlayOptions) -> float:
+    if options.weight is not None:
+        return float(options.weight)
+    g = float((log.attrs.get("physics") or {}).get("gravity", GRAVITY) or GRAVITY)
+    mass = float(log.attrs.get("total_mass") or 0.0)
+    if mass > 0:
+        return mass * g
+    fn = np.linalg.norm(log.normal, axis=-1).sum(-1)
+    return float(np.median(fn)) if len(fn) and np.median(fn) > 0 else 1.0
+
+
+def build(scene, log, tl, collection, options: OverlayOptions, length: float, ground: float,
+          link_groups: dict[str, list[str]] | None = None, link_meshes: dict[str, list] | None = None,
+          dof_links: dict[str, str] | None = None) -> dict[str, list]:
+    """Create the switched-on overlays in `collection`; returns name -> objects."""
+    ctx = _Ctx(scene, log, tl, collection, options, float(length), float(ground), body_weight(log, options))
+    out: dict[str, list] = {}
+    if options.arrows.show:
+        out["arrows"] = force_arrows(ctx)
+    if options.com.show:
+        out["com"] = centre_of_mass(ctx)
+    if options.support.show:
+        out["support"] = support_polygon(ctx, link_groups)
+    if options.torque.show and link_meshes:
+        out["torque"] = torque_colours(ctx, link_meshes, dof_links or {})
+    if options.caption.show:
+        out["caption"] = [caption(ctx)]
+    return out
+
+
+# -- force arrows ----------------------------------------------------------------------------------------
+
+
+def _key_hidden(ob, frames, hidden: np.ndarray):
+    from .replay import set_keys
+    set_keys(ob, "hide_render", frames, hidden.astype(float), interpolation="CONSTANT")
+    set_keys(ob, "hide_viewport", frames, hidden.astype(float), interpolation="CONSTANT")
+
+
+def _arrow(ctx: _Ctx, name: str, rgba, points: np.ndarray, forces: np.ndarray) -> list:
+    """One arrow (shaft + head) from `points` along `forces` (per frame); hidden below the threshold."""
+    from .replay import set_vector_keys
+    st = ctx.options.arrows
+    scale = st.scale if st.scale is not None else 0.5 * ctx.length / ctx.weight
+    width = st.width if st.width is not None else 0.012 * ctx.length
+    mag = np.linalg.norm(forces, axis=1)
+    hidden = ~(np.isfinite(points).all(1) & np.isfinite(mag) & (mag >= ctx.threshold) & (mag > 0))
+    n = len(mag)
+    direction = np.where(hidden[:, None], (0.0, 0.0, 1.0), forces / np.where(mag > 0, mag, 1.0)[:, None])
+    length = np.where(hidden, 0.0, mag * scale)
+    head = np.minimum(6.0 * width, 0.45 * length)
+    shaft = length - head
+    base = np.where(hidden[:, None], 0.0, points)
+    rot = z_to(direction)
+    mat = _material(f"{name} colour", rgba)
+    sv, sf = _cylinder()
+    hv, hf = _cone()
+    shaft_ob = _mesh_object(f"{name} shaft", sv, sf, mat, ctx.collection)
+    head_ob = _mesh_object(f"{name} head", hv, hf, mat, ctx.collection)
+    fr = ctx.tl.frames
+    for ob in (shaft_ob, head_ob):
+        ob.rotation_mode = "QUATERNION"
+        set_vector_keys(ob, "rotation_quaternion", fr, rot, interpolation="CONSTANT")
+        _key_hidden(ob, fr, hidden)
+    set_vector_keys(shaft_ob, "location", fr, base, interpolation="CONSTANT")
+    set_vector_keys(shaft_ob, "scale", fr, np.column_stack([np.full(n, width), np.full(n, width),
+                                                            np.maximum(shaft, 1e-9)]), interpolation="CONSTANT")
+    set_vector_keys(head_ob, "location", fr, base + direction * shaft[:, None], interpolation="CONSTANT")
+    hw = 2.2 * width * np.clip(head / (6.0 * width), 0.0, 1.0)
+    set_vector_keys(head_ob, "scale", fr, np.column_stack([hw, hw, np.maximum(head, 1e-9)]), interpolation="CONSTANT")
+    for ob in (shaft_ob, head_ob):
+        ob["scan2sim_overlay"] = "force"
+    return [shaft_ob, head_ob]
+
+
+def force_arrows(ctx: _Ctx) -> list:
+    """One arrow per link that ever touches with a force over the threshold (two when split)."""
+    log, tl = ctx.log, ctx.tl
+    normal, friction, points = tl.at(log.normal), tl.at(log.friction), tl.at(log.point)
+    out = []
+    parts = [("", normal + friction, ctx.options.arrows.color)] if not ctx.options.arrows.split else [
+        (" normal", normal, ctx.options.arrows.color), (" friction", friction, ctx.options.arrows.friction_color)]
+    for k, link in enumerate(log.link_names):
+        for suffix, force, rgba in parts:
+            mag = np.linalg.norm(force[:, k], axis=1)
+            if not (np.isfinite(points[:, k]).all(1) & (mag >= ctx.threshold) & (mag > 0)).any():
+                continue
+            out += _arrow(ctx, f"force {link}{suffix}", rgba, points[:, k], force[:, k])
+    return out
+
+
+# -- centre of mass --------------------------------------------------------------------------------------
+
+
+def centre_of_mass(ctx: _Ctx) -> list:
+    from .replay import set_keys, set_vector_keys
+    st = ctx.options.com
+    size = st.size if st.size is not None else 0.03 * ctx.length
+    fr, com = ctx.tl.frames, ctx.tl.com
+    mat = _material("CoM colour", st.color)
+    v, f = _sphere(size)
+    marker = _mesh_object("CoM", v, f, mat, ctx.collection, smooth=True)
+    set_vector_keys(marker, "location", fr, com)
+    out = [marker]
+    if st.projection:
+        v, f = _disc(1.3 * size)
+        ring = _mesh_object("CoM projection", v, f, _material("CoM projection colour", st.color), ctx.collection)
+        below = com.copy()
+        below[:, 2] = ctx.ground + 0.02 * size
+        set_vector_keys(ring, "location", fr, below)
+        ring["scan2sim_overlay"] = "com_projection"
+        out.append(ring)
+    if st.trail and len(fr) > 1:
+        cu = bpy.data.curves.new("CoM trail", "CURVE")
+        cu.dimensions = "3D"
+        cu.bevel_depth = 0.25 * size
+        cu.bevel_resolution = 2
+        cu.bevel_factor_mapping_start = cu.bevel_factor_mapping_end = "SPLINE"
+        sp = cu.splines.new("POLY")
+        sp.points.add(len(com) - 1)
+        sp.points.foreach_set("co", np.column_stack([com, np.ones(len(com))]).ravel().astype(np.float32))
+        cu.materials.append(_material("CoM trail colour", st.color))
+        trail = bpy.data.objects.new("CoM trail", cu)
+        ctx.collection.objects.link(trail)
+        progress = (np.arange(len(fr)) / (len(fr) - 1)).astype(float)
+        set_keys(cu, "bevel_factor_end", fr, progress)
+        if st.trail_seconds is not None:
+            lag = st.trail_seconds * ctx.tl.fps / ctx.tl.speed / (len(fr) - 1)
+            set_keys(cu, "bevel_factor_start", fr, np.clip(progress - lag, 0.0, 1.0))
+        trail["scan2sim_overlay"] = "com_trail"
+        out.append(trail)
+    marker["scan2sim_overlay"] = "com"
+    return out
+
+
+# -- support polygon -------------------------------------------------------------------------------------
+
+
+def convex_hull(points: np.ndarray) -> np.ndarray:
+    """Indices of the 2D convex hull, counter-clockwise (monotone chain)."""
+    order = sorted(range(len(points)), key=lambda i: (points[i][0], points[i][1]))
+    if len(order) <= 2:
+        return np.asarray(order, dtype=int)
+
+    def cross(o, a, b):
+        return (points[a][0] - points[o][0]) * (points[b][1] - points[o][1]) - \
+               (points[a][1] - points[o][1]) * (points[b][0] - points[o][0])
+
+    def half(seq):
+        out = []
+        for i in seq:
+            while len(out) >= 2 and cross(out[-2], out[-1], i) <= 0:
+                out.pop()
+            out.append(i)
+        return out
+
+    lower, upper = half(order), half(reversed(order))
+    return np.asarray(lower[:-1] + upper[:-1], dtype=int)
+
+
+def inside_polygon(p, polygon: np.ndarray) -> bool:
+    """Whether a 2D point lies in a counter-clockwise convex polygon (with at least 3 corners)."""
+    if len(polygon) < 3:
+        return False
+    edges = zip(polygon, np.roll(polygon, -1, axis=0))
+    return all((b[0] - a[0]) * (p[1] - a[1]) - (b[1] - a[1]) * (p[0] - a[0]) >= 0 for a, b in edges)
+
+
+def stance_feet(ctx: _Ctx, groups: dict[str, list[str]]) -> list[np.ndarray]:
+    """Per frame: (k, 3) contact points of the feet (groups) in stance."""
+    log, tl = ctx.log, ctx.tl
+    index = {n: i for i, n in enumerate(log.link_names)}
+    normal = np.linalg.norm(tl.at(log.normal), axis=-1)
+    points = tl.at(log.point)
+    cols = [[index[n] for n in links if n in index] for links in groups.values()]
+    cols = [c for c in cols if c]
+    out = []
+    for i in range(len(tl.frames)):
+        feet = []
+        for c in cols:
+            on = [k for k in c if normal[i, k] >= ctx.threshold and np.isfinite(points[i, k]).all()]
+            if on:
+                feet.append(points[i, on].mean(0))
+        out.append(np.asarray(feet).reshape(-1, 3))
+    return out
+
+
+def support_polygon(ctx: _Ctx, groups: dict[str, list[str]] | None) -> list:
+    """The convex hull of the stance feet on the ground, green while the CoM projects inside it."""
+    from .replay import set_keys, set_vector_keys
+    st = ctx.options.support
+    if groups is None:
+        groups = {n: [n] for n in ctx.log.link_names}
+    feet = stance_feet(ctx, groups)
+    corners = max(3, max((len(f) for f in feet), default=0))
+    fr, n = ctx.tl.frames, len(ctx.tl.frames)
+    lift = 0.01 * ctx.length
+    loc = np.zeros((n, corners, 3))
+    hidden = np.zeros(n, dtype=bool)
+    stable = np.zeros(n, dtype=bool)
+    for i, f in enumerate(feet):
+        hull = convex_hull(f[:, :2]) if len(f) else np.zeros(0, dtype=int)
+        if len(hull) < 3:
+            hidden[i] = True
+            continue
+        ring = f[hull]
+        loc[i, :len(ring)] = ring
+        loc[i, len(ring):] = ring[-1]
+        loc[i, :, 2] = ctx.ground + lift
+        stable[i] = inside_polygon(ctx.tl.com[i, :2], ring[:, :2])
+    mat = _material("support polygon colour", st.inside)
+    poly = _mesh_object("support polygon", np.zeros((corners, 3)), [tuple(range(corners))], mat, ctx.collection)
+    out = [poly]
+    for c in range(corners):
+        e = bpy.data.objects.new(f"support corner {c}", None)
+        e.empty_display_size = 0.02 * ctx.length
+        ctx.collection.objects.link(e)
+        e.hide_render = True
+        set_vector_keys(e, "location", fr, loc[:, c], interpolation="CONSTANT")
+        hook = poly.modifiers.new(f"corner {c}", "HOOK")
+        hook.object = e
+        hook.vertex_indices_set([c])
+        out.append(e)
+    _key_hidden(poly, fr, hidden)
+    colors = np.where(stable[:, None], np.asarray(st.inside), np.asarray(st.outside))
+    key_color(mat, fr, colors)
+    poly["scan2sim_overlay"] = "support"
+    proj = bpy.data.objects.get("CoM projection")
+    if proj is not None and proj.name in ctx.collection.objects and ctx.options.com.show:
+        # The CoM's ground mark takes the stability colour too (opaque), where there is a polygon.
+        ring_mat = proj.active_material
+        ring_colors = np.where(hidden[:, None], np.asarray(ctx.options.com.color), colors)
+        ring_colors[:, 3] = 1.0
+        key_color(ring_mat, fr, ring_colors)
+    poly["scan2sim_stable"] = stable.astype(int).tolist()
+    return out
+
+
+# -- torque colouring ------------------------------------------------------------------------------------
+
+
+def torque_colours(ctx: _Ctx, link_meshes: dict[str, list], dof_links: dict[str, str]) -> list:
+    """Colour each link's meshes from cold to hot by the largest |torque| of its parent joint's DoFs."""
+    st = ctx.options.torque
+    log, tl = ctx.log, ctx.tl
+    tau = np.abs(tl.at(log.torque))
+    finite = tau[np.isfinite(tau)]
+    top = st.max_torque if st.max_torque is not None else (float(np.percentile(finite, 95)) if finite.size else 1.0)
+    top = top or 1.0
+    out = []
+    for link, obs in link_meshes.items():
+        cols = [k for k, d in enumerate(log.dof_names) if dof_links.get(d) == link]
+        if not cols:
+            continue
+        level = np.clip(np.nan_to_num(tau[:, cols].max(1)) / top, 0.0, 1.0)[:, None]
+        colors = (1 - level) * np.asarray(st.cold) + level * np.asarray(st.hot)
+        mat = _material(f"torque {link}", st.cold)
+        key_color(mat, tl.frames, colors)
+        for ob in obs:
+            if not ob.material_slots:
+                ob.data.materials.append(None)
+            ob.material_slots[0].link = "OBJECT"
+            ob.material_slots[0].material = mat
+        out.append(mat)
+    return out
+
+
+# -- caption ---------------------------------------------------------------------------------------------
+
+
+def caption(ctx: _Ctx):
+    st = ctx.options.caption
+    cu = bpy.data.curves.new("scan2sim caption", "FONT")
+    cu.body = ""
+    cu.align_x = "LEFT"
+    cu.align_y = "TOP"
+    cu.materials.append(_material("caption colour", st.color))
+    ob = bpy.data.objects.new("scan2sim caption", cu)
+    ctx.collection.objects.link(ob)
+    tl = ctx.tl
+    ob["scan2sim_caption"] = {"frame_start": tl.frame_start, "t0": float(tl.times[0]), "t1": float(tl.times[-1]),
+                              "fps": tl.fps, "speed": tl.speed, "size": st.size}
+    register_handlers()
+    update_caption(ob, tl.frame_start)
+    return ob
+
+
+def caption_text(frame: float, c) -> str:
+    t = min(c["t0"] + (frame - c["frame_start"]) * c["speed"] / c["fps"], c["t1"])
+    speed = float(c["speed"])
+    rate = "real time" if abs(speed - 1) < 1e-9 else f"{speed:g}x speed"
+    return f"t = {t * 1e3:7.1f} ms   ({rate})"
+
+
+def update_caption(ob, frame) -> None:
+    ob.data.body = caption_text(frame, ob["scan2sim_caption"])
+
+
+def place_caption(scene, camera=None) -> None:
+    """Pin the captions to the top-left corner of the camera's picture."""
+    camera = camera or scene.camera
+    for ob in scene.objects:
+        if "scan2sim_caption" not in ob or camera is None:
+            continue
+        cam = camera.data
+        d = max(cam.clip_start * 4.0, 1e-9)
+        aspect = scene.render.resolution_x * scene.render.pixel_aspect_x / max(
+            scene.render.resolution_y * scene.render.pixel_aspect_y, 1e-9)
+        if cam.type == "ORTHO":
+            width = cam.ortho_scale
+        else:
+            width = d * cam.sensor_width / cam.lens
+        if aspect < 1:
+            width *= aspect
+        height = width / aspect
+        ob.parent = camera
+        ob.matrix_parent_inverse.identity()
+        ob.location = (-0.47 * width, 0.46 * height, -d)
+        ob.rotation_euler = (0.0, 0.0, 0.0)
+        ob.data.size = ob["scan2sim_caption"]["size"] * height
+
+
+@persistent
+def _on_frame(scene, *args):
+    for ob in scene.objects:
+        if "scan2sim_caption" in ob:
+            update_caption(ob, scene.frame_current)
+
+
+def register_handlers() -> None:
+    """Keep captions in step with the frame (the handler is not saved in .blend files: call after loading)."""
+    handlers = bpy.app.handlers.frame_change_pre
+    if not any(getattr(h, "__name__", "") == _on_frame.__name__ and getattr(h, "__module__", "") == __name__
+               for h in handlers):
+        handlers.append(_on_frame)

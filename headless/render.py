@@ -1,0 +1,371 @@
+"""`scan2sim render RUN.h5 --model MODEL --out DIR`: the body replayed from a run
+log with contact-force arrows, centre of mass and support polygon, to PNG frames
+and an MP4.
+
+Runs wherever it is called from. In a Python without bpy it re-launches itself
+in one that has it (SCAN2SIM_BLENDER_PYTHON, the repository's .venv-blender, a
+venv-blender beside the repository, or a `blender` executable in background
+mode). The same file is the job script for a Blender install:
+
+    blender --background --python headless/render.py -- RUN.h5 --model MODEL --out DIR
+
+With --workers N the frames are split across N processes (or Dask workers with
+--executor dask://HOST:PORT, which must see the same file system) and assembled
+into one video."""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+HERE = Path(__file__).resolve()
+REPO = HERE.parents[1]
+
+
+def _bootstrap() -> None:
+    """Make `scan2sim` importable from this checkout when the Python running us has not installed it
+    (a Blender install running this file): the repository folders are the package's subpackages."""
+    try:
+        import scan2sim.headless  # noqa: F401
+    except ImportError:
+        spec = importlib.util.spec_from_file_location(
+            "scan2sim", REPO / "scan2sim" / "__init__.py", submodule_search_locations=[str(REPO / "scan2sim"), str(REPO)])
+        module = importlib.util.module_from_spec(spec)
+        sys.modules["scan2sim"] = module
+        spec.loader.exec_module(module)
+
+
+_bootstrap()
+
+from scan2sim.errors import UserError  # noqa: E402
+
+VIDEO_NAME = "{stem}.mp4"
+BLENDER_PYTHONS = (REPO / ".venv-blender" / "bin" / "python", REPO.parent / "venv-blender" / "bin" / "python",
+                   Path("/work/venv-blender/bin/python"))
+
+
+# -- arguments -------------------------------------------------------------------------------------------
+
+
+def _color(text: str) -> tuple[float, float, float, float]:
+    """#rrggbb[aa] or r,g,b[,a] (0..1)."""
+    t = text.strip()
+    try:
+        if t.startswith("#"):
+            h = t[1:]
+            if len(h) not in (6, 8):
+                raise ValueError
+            vals = [int(h[i:i + 2], 16) / 255 for i in range(0, len(h), 2)]
+        else:
+            vals = [float(v) for v in t.split(",")]
+            if len(vals) not in (3, 4) or not all(0 <= v <= 1 for v in vals):
+                raise ValueError
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a colour; write #ff6600 or 1,0.4,0") from None
+    return tuple(vals + [1.0] * (4 - len(vals)))
+
+
+def _resolution(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+        if w < 2 or h < 2:
+            raise ValueError
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a resolution; write WIDTHxHEIGHT, e.g. 1280x720") from None
+    return w, h
+
+
+def _frames(text: str) -> tuple[int | None, int | None]:
+    a, _, b = text.partition(":")
+    try:
+        return (int(a) if a else None), (int(b) if b else None)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a frame range; write FIRST:LAST, e.g. 1:90") from None
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("log", nargs="?", help="run.h5 written by 'scan2sim simulate'")
+    p.add_argument("--model", help="the model the log ran (model.json folder, .sdf, .xml, .urdf); "
+                   "default: the model file the log names")
+    p.add_argument("--model-units", choices=("si", "mm-g"), help="units of a foreign model file without scan2sim "
+                   "metadata (NeuroMechFly's SDF: mm-g)")
+    p.add_argument("--model-dir", help="folder the model's mesh paths are relative to / must stay in")
+    p.add_argument("--allow-outside-paths", action="store_true", help="let mesh paths leave the model folder")
+    p.add_argument("--out", help="folder for the PNG frames and the video")
+    g = p.add_argument_group("time")
+    g.add_argument("--fps", type=float, default=30.0, help="output frame rate (default 30)")
+    g.add_argument("--speed", type=float, default=1.0, help="playback speed: 1 real time, 0.2 five times slower")
+    g.add_argument("--start", type=float, help="first sim time to show (s)")
+    g.add_argument("--end", type=float, help="last sim time to show (s)")
+    g.add_argument("--frames", type=_frames, metavar="FIRST:LAST", help="only these output frames (1-based)")
+    g.add_argument("--stride", type=int, default=1, help="render every Nth frame (the video keeps the duration)")
+    g = p.add_argument_group("picture")
+    g.add_argument("--camera", default="iso", help="iso, side, front, top or follow (follows the CoM)")
+    g.add_argument("--camera-blend", metavar="FILE[:CAMERA]", help="use a camera object from a .blend file")
+    g.add_argument("--ortho", action="store_true", help="orthographic camera")
+    g.add_argument("--resolution", type=_resolution, default=(1280, 720), metavar="WxH")
+    g.add_argument("--engine", choices=("workbench", "eevee", "cycles"), default="workbench")
+    g.add_argument("--samples", type=int, help="anti-aliasing (Workbench: 1, 5, 8, 11, 16, 32) or render samples")
+    g.add_argument("--transparent", action="store_true", help="transparent background (PNG with alpha)")
+    g.add_argument("--body-alpha", type=float, default=1.0, help="body opacity (below 1 shows the CoM inside)")
+    g = p.add_argument_group("overlays")
+    g.add_argument("--no-arrows", action="store_true", help="no contact force arrows")
+    g.add_argument("--split-forces", action="store_true", help="normal and friction force as two arrows")
+    g.add_argument("--arrow-scale", type=float, help="arrow length per newton (m/N); default: one body weight "
+                   "is half a body length")
+    g.add_argument("--force-threshold", type=float, help="hide forces below this (N); default 1%% of body weight")
+    g.add_argument("--arrow-width", type=float, help="arrow shaft radius (m)")
+    g.add_argument("--arrow-color", type=_color, help="force arrow colour (#rrggbb)")
+    g.add_argument("--friction-color", type=_color, help="friction arrow colour with --split-forces")
+    g.add_argument("--no-com", action="store_true", help="no centre of mass marker, projection and trail")
+    g.add_argument("--no-trail", action="store_true", help="no centre of mass trail")
+    g.add_argument("--trail-seconds", type=float, help="sim seconds of CoM trail (default: all)")
+    g.add_argument("--com-size", type=float, help="CoM marker radius (m)")
+    g.add_argument("--com-color", type=_color)
+    g.add_argument("--no-support", action="store_true", help="no support polygon")
+    g.add_argument("--stable-color", type=_color, help="support polygon colour while statically stable")
+    g.add_argument("--unstable-color", type=_color, help="support polygon colour while not")
+    g.add_argument("--torque", action="store_true", help="colour segments by joint torque")
+    g.add_argument("--max-torque", type=float, help="torque (N m) of the full colour; default: 95th percentile")
+    g.add_argument("--no-caption", action="store_true", help="no time caption")
+    g = p.add_argument_group("output")
+    g.add_argument("--video", help="MP4 path (default OUT/<log name>.mp4)")
+    g.add_argument("--no-video", action="store_true", help="PNG frames only")
+    g.add_argument("--no-png", action="store_true", help="video only (frames are made and removed)")
+    g.add_argument("--save-blend", help="also save the animated scene as this .blend")
+    g.add_argument("--workers", type=int, default=1, help="render processes (default 1)")
+    g.add_argument("--executor", default="local", help="'local' or dask://SCHEDULER:PORT")
+    g.add_argument("--quiet", action="store_true", help="no progress bars")
+    # Internal: how the job reaches its worker processes.
+    p.add_argument("--job-file", help=argparse.SUPPRESS)
+    p.add_argument("--stage", default="all", choices=("all", "prepare", "frames", "assemble"), help=argparse.SUPPRESS)
+    p.add_argument("--stage-dir", help=argparse.SUPPRESS)
+    p.add_argument("--frame-list", help=argparse.SUPPRESS)
+    p.add_argument("--worker-index", type=int, default=0, help=argparse.SUPPRESS)
+
+
+def _abs(p: str | None) -> str | None:
+    return str(Path(p).expanduser().resolve()) if p else None
+
+
+def job_from_args(args):
+    from .render_spec import Job, overlay_dict
+    if not args.log:
+        raise UserError("give the run log to render: scan2sim render RUN.h5 --model MODEL --out DIR")
+    if not args.out:
+        raise UserError("give --out DIR, the folder for the frames and the video")
+    if args.workers < 1 or args.stride < 1:
+        raise UserError(f"--workers and --stride must be at least 1 (got {args.workers}, {args.stride})")
+    if not args.executor == "local" and not args.executor.startswith("dask://"):
+        raise UserError(f"--executor {args.executor}: use 'local' or dask://SCHEDULER:PORT")
+    if args.no_video and args.no_png:
+        raise UserError("--no-video with --no-png would render nothing; drop one of them")
+    if args.camera_blend:
+        spec = args.camera_blend
+        path, sep, name = spec.rpartition(":") if ":" in spec and not Path(spec).is_file() else (spec, "", "")
+        camera_blend = _abs(path) + (sep + name if sep else "")
+    else:
+        camera_blend = None
+    log = Path(args.log)
+    first, last = args.frames if args.frames else (None, None)
+    return Job(
+        log=_abs(args.log), out=_abs(args.out), model=_abs(args.model), model_units=args.model_units,
+        model_dir=_abs(args.model_dir), allow_outside_paths=args.allow_outside_paths, camera=args.camera,
+        camera_blend=camera_blend, ortho=args.ortho, fps=args.fps, speed=args.speed, t_start=args.start,
+        t_end=args.end, stride=args.stride, first_frame=first, last_frame=last, resolution=tuple(args.resolution),
+        engine=args.engine, samples=args.samples, transparent=args.transparent,
+        video=None if args.no_video else _abs(args.video or str(Path(args.out) / VIDEO_NAME.format(stem=log.stem))),
+        frames=not args.no_png, workers=args.workers, executor=args.executor, save_blend=_abs(args.save_blend),
+        body_alpha=args.body_alpha, overlays=overlay_dict(args), progress=not args.quiet)
+
+
+# -- where the work runs ---------------------------------------------------------------------------------
+
+
+def have_bpy() -> bool:
+    return importlib.util.find_spec("bpy") is not None
+
+
+def _python_has_bpy(python: Path) -> bool:
+    try:
+        return subprocess.run([str(python), "-c", "import bpy"], capture_output=True, timeout=120).returncode == 0
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+
+
+def blender_launcher() -> list[str]:
+    """The command prefix that runs this file inside Blender: [python] or [blender, ..., --python]."""
+    if have_bpy():
+        import bpy
+        if not bpy.app.binary_path:
+            return [sys.executable, str(HERE)]
+        return [bpy.app.binary_path, "--background", "--factory-startup", "--python-exit-code", "1",
+                "--python", str(HERE), "--"]
+    given = os.environ.get("SCAN2SIM_BLENDER_PYTHON")
+    if given:
+        if not _python_has_bpy(Path(given)):
+            raise UserError(f"SCAN2SIM_BLENDER_PYTHON={given} cannot import bpy; point it at a Python with "
+                            "the bpy module (pip install bpy) or unset it")
+        return [given, str(HERE)]
+    for python in BLENDER_PYTHONS:
+        if python.is_file() and _python_has_bpy(python):
+            return [str(python), str(HERE)]
+    blender = os.environ.get("SCAN2SIM_BLENDER") or shutil.which("blender")
+    if blender:
+        return [blender, "--background", "--factory-startup", "--python-exit-code", "1", "--python", str(HERE), "--"]
+    raise UserError("rendering needs Blender: set SCAN2SIM_BLENDER_PYTHON to a Python with bpy "
+                    "(python3.11 -m venv .venv-blender && .venv-blender/bin/pip install bpy h5py trimesh -e .), "
+                    "or put a 'blender' executable on PATH")
+
+
+def stage_command(job_file: Path, stage: str, stage_dir: Path, frames: list[int] | None = None,
+                  index: int = 0) -> list[str]:
+    cmd = [*blender_launcher(), "--job-file", str(job_file), "--stage", stage, "--stage-dir", str(stage_dir),
+           "--worker-index", str(index)]
+    if frames is not None:
+        cmd += ["--frame-list", ",".join(map(str, frames))]
+    return cmd
+
+
+def run_command(cmd: list[str]) -> int:
+    """One stage in its own process (also what a Dask worker runs)."""
+    return subprocess.run(cmd).returncode
+
+
+def _dispatch(cmds: list[list[str]], executor: str) -> None:
+    if executor.startswith("dask://"):
+        try:
+            from distributed import Client
+        except ImportError:
+            raise UserError("--executor dask:// needs dask.distributed: pip install 'dask[distributed]'") from None
+        with Client(executor[len("dask://"):]) as client:
+            codes = client.gather(client.map(run_command, cmds, pure=False))
+    else:
+        procs = [subprocess.Popen(c) for c in cmds]
+        codes = []
+        try:
+            for p in procs:
+                codes.append(p.wait())
+                if codes[-1] != 0:
+                    break
+        finally:
+            for p in procs:
+                if p.poll() is None:
+                    p.terminate()
+                    p.wait()
+    bad = [i for i, c in enumerate(codes) if c != 0]
+    if bad or len(codes) < len(cmds):
+        k = bad[0] if bad else len(codes)
+        raise UserError(f"render worker {k} failed (exit code {codes[k] if bad else '?'}); "
+                        "see its message above")
+
+
+def _stage(job, job_file: Path, stage: str, stage_dir: Path) -> None:
+    """Run a one-process stage here when this Python has bpy, else in a Blender Python."""
+    if have_bpy():
+        from . import render_job
+        render_job.run_stage(job, stage, stage_dir)
+        return
+    code = run_command(stage_command(job_file, stage, stage_dir))
+    if code != 0:
+        raise UserError(f"the render ({stage}) failed in Blender (exit code {code}); see its message above")
+
+
+def _place(src: Path, dst: Path) -> None:
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        os.replace(src, dst)
+    except OSError:
+        tmp = dst.with_name(f".{dst.name}.partial")
+        shutil.copyfile(src, tmp)
+        os.replace(tmp, dst)
+
+
+def execute(job) -> dict:
+    """Render the job; returns what was written. Nothing is left half-written in `out`."""
+    out = Path(job.out)
+    out.mkdir(parents=True, exist_ok=True)
+    stage_dir = Path(tempfile.mkdtemp(prefix=".render-", dir=out))
+    try:
+        job_file = stage_dir / "job.json"
+        job_file.write_text(job.to_json())
+        if job.workers <= 1 and job.executor == "local":
+            _stage(job, job_file, "all", stage_dir)
+        else:
+            _stage(job, job_file, "prepare", stage_dir)
+            frames = json.loads((stage_dir / "frames.json").read_text())["frames"]
+            n = min(job.workers, len(frames))
+            size = -(-len(frames) // n)
+            chunks = [frames[i:i + size] for i in range(0, len(frames), size)]
+            _dispatch([stage_command(job_file, "frames", stage_dir, c, i) for i, c in enumerate(chunks)],
+                      job.executor)
+            if job.video:
+                _stage(job, job_file, "assemble", stage_dir)
+        result = json.loads((stage_dir / "frames.json").read_text())
+        written = {"frames": [], "video": None, "blend": None, "warnings": result.get("warnings", [])}
+        if job.frames:
+            for p in sorted((stage_dir / "frames").glob("frame_*.png")):
+                _place(p, out / p.name)
+                written["frames"].append(str(out / p.name))
+        if job.video:
+            _place(stage_dir / "video.mp4", Path(job.video))
+            written["video"] = job.video
+        if job.save_blend:
+            _place(stage_dir / "scene.blend", Path(job.save_blend))
+            written["blend"] = job.save_blend
+        return written
+    finally:
+        shutil.rmtree(stage_dir, ignore_errors=True)
+
+
+def run(args) -> int:
+    if args.job_file:
+        from . import render_job
+        from .render_spec import Job
+        job = Job.from_json(Path(args.job_file).read_text())
+        frames = [int(f) for f in args.frame_list.split(",")] if args.frame_list else None
+        render_job.run_stage(job, args.stage, Path(args.stage_dir), frames, args.worker_index)
+        return 0
+    job = job_from_args(args)
+    written = execute(job)
+    if not job.progress:
+        return 0
+    where = f"{len(written['frames'])} frames in {job.out}" if job.frames else ""
+    video = f"video {written['video']}" if written["video"] else ""
+    print(f"scan2sim render: wrote {', '.join(s for s in (where, video) if s)}"
+          + (f", scene {written['blend']}" if written["blend"] else ""), file=sys.stderr)
+    return 0
+
+
+COMMANDS = {"render": (add_arguments, run)}
+
+
+def script_argv(argv: list[str]) -> list[str]:
+    """Arguments meant for the job: those after `--` under Blender (blender --background --python
+    render.py -- ARGS), else all but the program name."""
+    return argv[argv.index("--") + 1:] if "--" in argv else argv[1:]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="scan2sim render", description=__doc__.split("\n\n")[0])
+    add_arguments(parser)
+    args = parser.parse_args(script_argv(sys.argv) if argv is None else argv)
+    try:
+        return int(run(args) or 0)
+    except UserError as e:
+        print(f"scan2sim render: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    from scan2sim.headless import render as _module
+    code = _module.main()
+    # Under `blender --python` a script's exit status is ignored unless it raises SystemExit.
+    sys.exit(code)
