@@ -27,7 +27,7 @@ from scan2sim.headless.scene import Physics, Scene
 from scan2sim.headless.source import open_source
 from scan2sim.headless.sweep import sweep
 
-DATA = Path("/work/shared/data/neuromechfly")
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "neuromechfly"
 SDF = DATA / "sdf" / "neuromechfly_noLimits.sdf"
 ANGLES = DATA / "walking_fly1_joint_angles.csv"
 

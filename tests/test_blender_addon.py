@@ -47,8 +47,9 @@ def reference_python() -> str:
         return exe
     if importlib.util.find_spec("mujoco") and importlib.util.find_spec("pybullet"):
         return sys.executable
-    if Path("/work/venv/bin/python").exists():
-        return "/work/venv/bin/python"
+    repo_python = Path(__file__).resolve().parents[1] / ".venv" / "bin" / "python"
+    if repo_python.exists():
+        return str(repo_python)
     if os.environ.get("CI"):
         pytest.fail("set SCAN2SIM_REFERENCE_PYTHON to a Python with mujoco and pybullet")
     pytest.skip("no Python with mujoco and pybullet")

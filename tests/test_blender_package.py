@@ -17,7 +17,7 @@ import pytest
 from scan2sim.cli import main
 
 pytestmark = pytest.mark.slow
-CACHE = Path(os.environ.get("SCAN2SIM_WHEEL_CACHE", "/work/cache/wheels/addon"))
+CACHE = Path(os.environ.get("SCAN2SIM_WHEEL_CACHE", Path.home() / ".cache" / "scan2sim" / "wheels" / "addon"))
 
 
 @pytest.fixture(scope="module")

@@ -106,7 +106,7 @@ def test_model_json_reports_every_problem_with_its_path(model_dir, tmp_path):
 
 def test_existing_output_survives_a_failed_convert(model_dir, tmp_path):
     out = tmp_path / "out" / "model.xml"
-    assert scan2sim("convert", model_dir, out).returncode == 0
+    assert scan2sim("convert", model_dir, out, "--units", "mm-g").returncode == 0
     before = out.read_bytes()
     bad = tmp_path / "bad.sdf"
     bad.write_text(HOSTILE["cycle"][0])

@@ -9,9 +9,10 @@ from pathlib import Path
 
 import pytest
 
+from conftest import NMF
 from scan2sim.headless.log import read_log
 
-DATA = Path("/work/shared/data/neuromechfly")
+DATA = NMF
 SDF = DATA / "sdf" / "neuromechfly_noLimits.sdf"
 pytestmark = pytest.mark.skipif(not SDF.exists(), reason="NeuroMechFly data not present")
 

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import yaml
 
+from conftest import NMF
 from scan2sim.errors import UserError
 from scan2sim.headless.analyze import analyze
 from scan2sim.headless.controllers.oscillators import Oscillators, tripod_from_replay
@@ -14,7 +15,7 @@ from scan2sim.headless.log import read_log
 from scan2sim.headless.runner import RunConfig, simulate
 from scan2sim.headless.scene import Scene
 
-DATA = Path("/work/shared/data/neuromechfly")
+DATA = NMF
 SDF = DATA / "sdf" / "neuromechfly_noLimits.sdf"
 pytestmark = pytest.mark.skipif(not SDF.exists(), reason="NeuroMechFly data not present")
 

@@ -6,13 +6,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import NMF
 from scan2sim.headless.analyze import analyze, gait
 from scan2sim.headless.controllers.replay import Replay
 from scan2sim.headless.log import read_log
 from scan2sim.headless.runner import RunConfig, simulate
 from scan2sim.headless.scene import Scene
 
-DATA = Path("/work/shared/data/neuromechfly")
+DATA = NMF
 SDF = DATA / "sdf" / "neuromechfly_noLimits.sdf"
 ANGLES = DATA / "walking_fly1_joint_angles.csv"
 pytestmark = pytest.mark.skipif(not SDF.exists(), reason="NeuroMechFly data not present")

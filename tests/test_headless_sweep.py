@@ -6,10 +6,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import NMF
 from scan2sim.headless.log import read_log
 from scan2sim.headless.sweep import sweep
 
-DATA = Path("/work/shared/data/neuromechfly")
+DATA = NMF
 SDF = DATA / "sdf" / "neuromechfly_noLimits.sdf"
 pytestmark = pytest.mark.skipif(not SDF.exists(), reason="NeuroMechFly data not present")
 

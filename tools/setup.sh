@@ -8,6 +8,7 @@ cd "$(dirname "$0")/.."
 
 PY=${PYTHON:-python3.11}
 BPY_VERSION=${BPY_VERSION:-5.0.1}
+BPY_LTS_VERSION=${BPY_LTS_VERSION:-4.2.23}
 CACHE=${SCAN2SIM_CACHE:-$HOME/.cache/scan2sim}
 mkdir -p "$CACHE/wheels"
 
@@ -32,14 +33,24 @@ if [ ! -f .venv/.scan2sim-$(stamp) ]; then
   rm -f .venv/.scan2sim-*; touch .venv/.scan2sim-$(stamp)
 fi
 
-if [ "${SCAN2SIM_NO_BLENDER:-0}" != "1" ] && [ ! -f .venv-blender/.scan2sim-$(stamp)-$BPY_VERSION ]; then
-  echo "setup: creating .venv-blender with bpy $BPY_VERSION (a 375 MB wheel, cached in $CACHE/wheels)"
-  [ -x .venv-blender/bin/python ] || "$PY" -m venv .venv-blender
-  .venv-blender/bin/pip install -q --upgrade pip
-  ls "$CACHE/wheels"/bpy-"$BPY_VERSION"-*.whl >/dev/null 2>&1 || \
-    .venv-blender/bin/pip download -q --no-deps -d "$CACHE/wheels" "bpy==$BPY_VERSION"
-  .venv-blender/bin/pip install -q --find-links "$CACHE/wheels" "bpy==$BPY_VERSION"
-  .venv-blender/bin/pip install -q -e ".[mesh,test]" h5py
-  rm -f .venv-blender/.scan2sim-*; touch .venv-blender/.scan2sim-$(stamp)-$BPY_VERSION
+# Blender's Python ships numpy 1.26, so the bpy venvs pin it and take scan2sim without its
+# own (numpy 2) dependency resolution.
+blender_venv() {
+  local dir=$1 version=$2
+  [ -f "$dir/.scan2sim-$(stamp)-$version" ] && return 0
+  echo "setup: creating $dir with bpy $version (a ~370 MB wheel, cached in $CACHE/wheels)"
+  [ -x "$dir/bin/python" ] || "$PY" -m venv "$dir"
+  "$dir/bin/pip" install -q --upgrade pip
+  ls "$CACHE/wheels"/bpy-"$version"-*.whl >/dev/null 2>&1 || \
+    "$dir/bin/pip" download -q --no-deps -d "$CACHE/wheels" "bpy==$version"
+  "$dir/bin/pip" install -q --find-links "$CACHE/wheels" "bpy==$version" numpy==1.26.4 "scipy<1.16" \
+    lxml trimesh jsonschema pyyaml tqdm h5py pytest hypothesis
+  "$dir/bin/pip" install -q --no-deps -e .
+  rm -f "$dir"/.scan2sim-*; touch "$dir/.scan2sim-$(stamp)-$version"
+}
+
+if [ "${SCAN2SIM_NO_BLENDER:-0}" != "1" ]; then
+  blender_venv .venv-blender "$BPY_VERSION"
+  blender_venv .venv-blender42 "$BPY_LTS_VERSION"
 fi
-echo "setup: ready (.venv, .venv-blender)"
+echo "setup: ready (.venv; .venv-blender: Blender $BPY_VERSION; .venv-blender42: Blender $BPY_LTS_VERSION)"
