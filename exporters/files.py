@@ -4,6 +4,7 @@ mesh URIs (relative, model://, package://, file://) inside a model directory."""
 from __future__ import annotations
 
 import contextlib
+import copy
 import hashlib
 import os
 import shutil
@@ -87,3 +88,32 @@ def relative_meshes(model: Model, mapping: dict[str, str]) -> None:
         for g in (*lk.visuals, *lk.collisions):
             if isinstance(g.geometry, Mesh):
                 g.geometry = Mesh(mapping[g.geometry.path], g.geometry.scale)
+
+
+def write_xml_model(model: Model, path: str | Path, units, to_xml, muscles_side_file: bool = False,
+                    checks=()) -> Path:
+    """The common path of every XML writer: check the model, convert it to `units`,
+    copy its meshes, build the document with `to_xml(model_in_units, mesh_uris)` and
+    move it into place, all or nothing. SDF and URDF keep muscles in a side file."""
+    from lxml import etree
+
+    from .checks import check_model
+    from .sidecar import sidecar_path, write_muscles_sidecar
+    from .units import to_units
+
+    path = Path(path)
+    check_model(model)
+    m = copy.deepcopy(to_units(model, units))
+    for check in checks:
+        check(m)
+    with staged_output(path) as stage:
+        doc = to_xml(m, copy_meshes(m, stage))
+        if not isinstance(doc, etree._ElementTree):
+            doc = etree.ElementTree(doc)
+        doc.write(str(stage / path.name), xml_declaration=True, encoding="utf-8", pretty_print=True)
+        if muscles_side_file:
+            write_muscles_sidecar(m, stage, path.name)
+    if muscles_side_file and not m.muscles:
+        # A side file from an earlier export would give the reader muscles this model lacks.
+        sidecar_path(path).unlink(missing_ok=True)
+    return path

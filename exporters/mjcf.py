@@ -9,7 +9,6 @@ joint frame orientations, muscle pennation) travels in <custom><text> blocks."""
 
 from __future__ import annotations
 
-import copy
 import json
 import math
 from pathlib import Path
@@ -17,14 +16,13 @@ from pathlib import Path
 import numpy as np
 from lxml import etree
 
-from .checks import check_model
-from .files import copy_meshes, staged_output
+from .files import write_xml_model
 from .meta import Meta, extras_for, joint_groups
 from .mjcf_read import EXTRAS_TEXT, META_TEXT, MUSCLE_RANGE, read_mjcf
 from .model import (Box, Capsule, Collision, Cylinder, Joint, Link, Material, Mesh, Model, ModelError,
                     Sphere, Visual)
 from .transforms import Pose
-from .units import SI, Units, gravity, to_units
+from .units import SI, Units, gravity
 
 __all__ = ["write_mjcf", "read_mjcf", "mjcf_tree"]
 
@@ -272,12 +270,5 @@ def mjcf_tree(model: Model, units: Units, mesh_files: dict[str, str]) -> etree._
 
 def write_mjcf(model: Model, path: str | Path, units: Units = SI) -> Path:
     """Write `model` (SI) as MJCF in `units`, meshes copied into meshes/ beside it."""
-    path = Path(path)
-    check_model(model)
-    m = copy.deepcopy(to_units(model, units))
-    _too_light(m, units)
-    with staged_output(path) as stage:
-        root = mjcf_tree(m, units, copy_meshes(m, stage))
-        etree.ElementTree(root).write(str(stage / path.name), xml_declaration=True, encoding="utf-8",
-                                      pretty_print=True)
-    return path
+    return write_xml_model(model, path, units, lambda m, mesh_uris: mjcf_tree(m, units, mesh_uris),
+                           checks=[lambda m: _too_light(m, units)])

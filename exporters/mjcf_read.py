@@ -21,7 +21,7 @@ from .model import (WORLD, Box, Capsule, Collision, Cylinder, Dof, Inertial, Joi
                     ModelError, Muscle, MusclePoint, Sphere, Visual)
 from .transforms import IDENTITY, Pose, axis_angle_matrix, matrix_to_quat
 from .units import SI, Units, from_units
-from .xmlsafe import local, parse_xml
+from .xmlsafe import local, parse_numbers, parse_xml
 
 META_TEXT = "scan2sim"
 EXTRAS_TEXT = "scan2sim.mjcf"
@@ -61,16 +61,9 @@ class _Attrs:
         if text is None:
             return None if default is None else list(default)
         try:
-            vals = [float(t) for t in text.split()]
-        except ValueError:
-            self.fail(f"attribute {key}={text!r} is not a list of numbers; fix the number")
-        counts = (count,) if isinstance(count, int) else count
-        if counts is not None and len(vals) not in counts:
-            want = " or ".join(str(c) for c in counts)
-            self.fail(f"attribute {key}={text!r} needs {want} number(s), found {len(vals)}")
-        if not all(math.isfinite(v) for v in vals):
-            self.fail(f"attribute {key}={text!r} holds a non-finite number")
-        return vals
+            return parse_numbers(text, count, f"{key}=")
+        except ValueError as e:
+            self.fail(str(e))
 
     def number(self, key: str, default: float | None) -> float | None:
         vals = self.floats(key, 1)

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from .model import (Box, Capsule, Collision, Dof, Inertial, Joint, Link, Material, Mesh, Model, Muscle,
+from .model import (Capsule, Collision, Dof, Inertial, Joint, Link, Material, Mesh, Model, Muscle,
                     MusclePoint, Visual)
 from .transforms import Pose
 

@@ -8,23 +8,20 @@ chains of single-DoF joints through dummy links (see chains.py)."""
 
 from __future__ import annotations
 
-import copy
-import math
 from pathlib import Path
 
 import numpy as np
 from lxml import etree
 
 from .chains import FlatJoint, FlatLink, expand, fold, mark_dummies
-from .checks import check_model
-from .files import copy_meshes, relative_meshes, resolve_mesh_uri, staged_output
+from .files import relative_meshes, resolve_mesh_uri, write_xml_model
 from .meta import NAMESPACE, Meta, extras_for, joint_groups
 from .model import (WORLD, Box, Capsule, Collision, Cylinder, Dof, Inertial, Material, Mesh, Model, ModelError,
                     Sphere, Visual)
-from .sidecar import read_muscles_sidecar, write_muscles_sidecar
+from .sidecar import read_muscles_sidecar
 from .transforms import Pose
-from .units import SI, Units, from_units, to_units
-from .xmlsafe import local, parse_xml
+from .units import SI, Units, from_units
+from .xmlsafe import local, parse_numbers, parse_xml
 
 SDF_VERSION = "1.8"
 UNLIMITED = 1e16
@@ -162,15 +159,14 @@ def sdf_tree(model: Model, units: Units = SI, flavor: str = "standard") -> etree
 
 
 def write_sdf(model: Model, path: str | Path, units: Units = SI, flavor: str = "standard") -> Path:
-    """Write `model` (SI) as SDF in `units`, meshes copied into meshes/ beside it."""
-    path = Path(path)
-    check_model(model)
-    m = copy.deepcopy(to_units(model, units))
-    with staged_output(path) as stage:
-        relative_meshes(m, copy_meshes(m, stage))
-        sdf_tree(m, units, flavor).write(str(stage / path.name), xml_declaration=True, encoding="utf-8", pretty_print=True)
-        write_muscles_sidecar(m, stage, path.name)
-    return path
+    """Write `model` (SI) as SDF in `units`, meshes copied into meshes/ beside it and
+    muscles into NAME.muscles.json; all or nothing."""
+
+    def to_xml(m: Model, mesh_uris: dict[str, str]):
+        relative_meshes(m, mesh_uris)
+        return sdf_tree(m, units, flavor)
+
+    return write_xml_model(model, path, units, to_xml, muscles_side_file=True)
 
 
 # --- reading -----------------------------------------------------------------------------------------------
@@ -188,16 +184,10 @@ class _Reader:
         raise ModelError([(where, message)], source=self.source)
 
     def floats(self, el, n: int | None, where: str) -> list[float]:
-        text = (el.text or "").split() if el is not None else []
         try:
-            vals = [float(t) for t in text]
-        except ValueError:
-            self.fail(where, f"{el.text!r} is not a list of numbers")
-        if n is not None and len(vals) != n:
-            self.fail(where, f"expects {n} numbers, found {len(vals)} ({(el.text or '').strip()!r})")
-        if not all(math.isfinite(v) for v in vals):
-            self.fail(where, f"holds a non-finite number ({(el.text or '').strip()!r})")
-        return vals
+            return parse_numbers(el.text if el is not None else None, n)
+        except ValueError as e:
+            self.fail(where, str(e))
 
     def number(self, parent, tag: str, default: float | None, where: str) -> float | None:
         el = parent.find(tag) if parent is not None else None

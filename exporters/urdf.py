@@ -10,7 +10,6 @@ cannot hold: docs/urdf.md."""
 
 from __future__ import annotations
 
-import copy
 import math
 from pathlib import Path
 
@@ -18,15 +17,14 @@ import numpy as np
 from lxml import etree
 
 from .chains import FlatJoint, FlatLink, expand, fold, mark_dummies
-from .checks import check_model
-from .files import copy_meshes, relative_meshes, resolve_mesh_uri, staged_output
+from .files import relative_meshes, resolve_mesh_uri, write_xml_model
 from .meta import NAMESPACE, Meta, extras_for, joint_groups
 from .model import (WORLD, Box, Capsule, Collision, Cylinder, Dof, Inertial, Material, Mesh, Model, ModelError,
                     Sphere, Visual)
-from .sidecar import read_muscles_sidecar, sidecar_path, write_muscles_sidecar
+from .sidecar import read_muscles_sidecar
 from .transforms import Pose
-from .units import SI, Units, from_units, to_units
-from .xmlsafe import local, parse_xml
+from .units import SI, Units, from_units
+from .xmlsafe import local, parse_numbers, parse_xml
 
 UNSET = 1e16
 """Written where URDF demands a number the Model does not have (effort and velocity
@@ -202,18 +200,12 @@ def urdf_tree(model: Model, units: Units = SI) -> etree._ElementTree:
 def write_urdf(model: Model, path: str | Path, units: Units = SI) -> Path:
     """Write `model` (SI) as URDF in `units`, meshes copied into meshes/ beside it and
     muscles into NAME.muscles.json; all or nothing."""
-    path = Path(path)
-    check_model(model)
-    m = copy.deepcopy(to_units(model, units))
-    with staged_output(path) as stage:
-        relative_meshes(m, copy_meshes(m, stage))
-        urdf_tree(m, units).write(str(stage / path.name), xml_declaration=True, encoding="utf-8",
-                                  pretty_print=True)
-        write_muscles_sidecar(m, stage, path.name)
-    if not m.muscles:
-        # A side file from an earlier export would give the reader muscles this model lacks.
-        sidecar_path(path).unlink(missing_ok=True)
-    return path
+
+    def to_xml(m: Model, mesh_uris: dict[str, str]):
+        relative_meshes(m, mesh_uris)
+        return urdf_tree(m, units)
+
+    return write_xml_model(model, path, units, to_xml, muscles_side_file=True)
 
 
 # --- reading -----------------------------------------------------------------------------------------------
@@ -236,14 +228,9 @@ class _Reader:
         if text is None:
             return default
         try:
-            vals = tuple(float(t) for t in text.split())
-        except ValueError:
-            self.fail(f"{where}@{attr}", f"{text!r} is not a list of numbers")
-        if len(vals) != n:
-            self.fail(f"{where}@{attr}", f"expects {n} number{'s' if n > 1 else ''}, found {len(vals)} ({text!r})")
-        if not all(math.isfinite(v) for v in vals):
-            self.fail(f"{where}@{attr}", f"holds a non-finite number ({text!r})")
-        return vals
+            return tuple(parse_numbers(text, n))
+        except ValueError as e:
+            self.fail(f"{where}@{attr}", str(e))
 
     def number(self, el, attr: str, where: str, default: float | None = None, required: bool = False):
         if required and (el is None or el.get(attr) is None):

@@ -3,6 +3,7 @@ expansion (so no billion laughs), bounded size and depth."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 from lxml import etree
@@ -46,3 +47,20 @@ def parse_xml_bytes(data: bytes, source: str, what: str = "XML") -> etree._Eleme
 def local(tag) -> str:
     """Tag name without a namespace."""
     return tag.split("}", 1)[1] if isinstance(tag, str) and tag.startswith("{") else tag
+
+
+def parse_numbers(text: str | None, counts: int | tuple[int, ...] | None, label: str = "") -> list[float]:
+    """The finite numbers in a whitespace-separated `text`; ValueError with a sentence
+    (prefixed by `label`, e.g. "pos=") when they are not what is expected."""
+    shown = f"{label}{(text or '').strip()!r}"
+    try:
+        vals = [float(t) for t in (text or "").split()]
+    except ValueError:
+        raise ValueError(f"{shown} is not a list of numbers; fix the number") from None
+    allowed = (counts,) if isinstance(counts, int) else counts
+    if allowed is not None and len(vals) not in allowed:
+        want = " or ".join(str(c) for c in allowed)
+        raise ValueError(f"expects {want} number{'s' if allowed != (1,) else ''}, found {len(vals)} ({shown})")
+    if not all(math.isfinite(v) for v in vals):
+        raise ValueError(f"{shown} holds a non-finite number")
+    return vals
