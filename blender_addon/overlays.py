@@ -8,7 +8,6 @@ support polygon and one frame-change handler for the caption text), so a saved
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import bpy
@@ -108,7 +107,8 @@ def set_color(material, rgba) -> None:
 
 
 def _bsdf(material):
-    tree = material.node_tree if getattr(material, "use_nodes", True) else None
+    # Blender 5 gives every material a node tree; older ones only when use_nodes is on.
+    tree = material.node_tree
     if tree is None:
         return None
     return next((n for n in tree.nodes if n.type == "BSDF_PRINCIPLED"), None)

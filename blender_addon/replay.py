@@ -330,10 +330,30 @@ def _link_in_bone(bone) -> np.ndarray:
     return _matrices(np.asarray(p.link_offset, dtype=float), np.asarray(p.link_rotation, dtype=float))
 
 
+LIMIT_CONSTRAINTS = ("LIMIT_ROTATION", "LIMIT_LOCATION")
+MUTED_KEY = "scan2sim_replay_muted"
+
+
+def mute_limits(arm) -> None:
+    """The log is the truth: joint-limit constraints (which a simulation may slightly exceed, and
+    which act on Euler angles) must not clamp the replayed pose. Muted ones are remembered for
+    `clear_replay`."""
+    muted = []
+    for pb in arm.pose.bones:
+        for c in pb.constraints:
+            if c.type in LIMIT_CONSTRAINTS and not c.mute:
+                c.mute = True
+                muted.append([pb.name, c.name])
+    if muted or MUTED_KEY not in arm:
+        arm[MUTED_KEY] = muted + [list(x) for x in arm.get(MUTED_KEY, [])]
+
+
 def animate_rig(arm, log: LogData, tl: Timeline) -> list[str]:
-    """Keyframe the pose bones of a scan2sim rig so each link follows its logged pose; returns warnings."""
+    """Keyframe the pose bones of a scan2sim rig so each link follows its logged pose; returns warnings.
+    Pose bones switch to quaternion rotation and their limit constraints are muted (see clear_replay)."""
     links = rig_links(arm)
     warnings = check_links(log.link_names, list(links), arm.name)
+    mute_limits(arm)
     index = {n: i for i, n in enumerate(log.link_names)}
     inv_arm = np.linalg.inv(matrix_np(arm.matrix_world))
     world = _matrices(tl.link_pos, tl.link_quat)
@@ -555,6 +575,34 @@ def load_log(context_or_scene, path_or_log, target, options: ReplayOptions | Non
     scene.frame_start, scene.frame_end = tl.frame_start, tl.frame_end
     scene.frame_set(tl.frame_start)
     return Replay(tl, log, coll, objects, warnings)
+
+
+def clear_replay(scene, target) -> None:
+    """Undo load_log on a rig: its animation, the replay collection, muted limits back on."""
+    is_rig = isinstance(target, bpy.types.Object) and target.type == "ARMATURE"
+    obs = [target] if is_rig else list(target.values())
+    for ob in obs:
+        if ob.animation_data is not None and ob.animation_data.action is not None:
+            action = ob.animation_data.action
+            ob.animation_data.action = None
+            if action.users == 0:
+                bpy.data.actions.remove(action)
+    if is_rig:
+        for bone_name, constraint in target.get(MUTED_KEY, []):
+            pb = target.pose.bones.get(bone_name)
+            c = pb.constraints.get(constraint) if pb is not None else None
+            if c is not None:
+                c.mute = False
+        if MUTED_KEY in target:
+            del target[MUTED_KEY]
+        for pb in target.pose.bones:
+            pb.matrix_basis.identity()
+    full = f"{target.name if is_rig else 'scan2sim'}{COLLECTION_SUFFIX}"
+    old = bpy.data.collections.get(full)
+    if old is not None:
+        for ob in list(old.objects):
+            bpy.data.objects.remove(ob, do_unlink=True)
+        bpy.data.collections.remove(old)
 
 
 def _link_meshes(arm) -> dict[str, list]:

@@ -60,12 +60,12 @@ def load_for_render(path: str | Path) -> LogData:
             try:
                 with h5py.File(source, "r") as f:
                     rows = len(f["times"])
-            except (OSError, KeyError) as e2:
+            except (OSError, KeyError, RuntimeError) as e2:
                 raise UserError(f"{path} is cut short and its remaining part cannot be read ({e2}); "
                                 "rerun the simulation") from None
         try:
             log = read_log(source)
-        except (OSError, KeyError, ValueError) as e:
+        except (OSError, KeyError, ValueError, RuntimeError) as e:
             raise UserError(f"{path} is damaged beyond its last complete step ({e}); rerun the simulation") from None
     status = log.attrs.get("status")
     n = log.n_steps

@@ -132,6 +132,9 @@ def set_look(scene, look: Look, body_length: float) -> None:
     r.resolution_x, r.resolution_y = look.resolution
     r.resolution_percentage = 100
     r.film_transparent = look.transparent
+    # Frames rendered by different processes or on different days must be byte-identical.
+    for stamp in ("date", "time", "render_time", "memory", "hostname", "frame_range", "lens", "filename"):
+        setattr(r, f"use_stamp_{stamp}", False)
     # True colours: the overlay colours in the picture are the ones asked for.
     scene.view_settings.view_transform = "Standard"
     scene.view_settings.look = "None"
@@ -147,7 +150,7 @@ def set_look(scene, look: Look, body_length: float) -> None:
         sh.show_shadows = False
         sh.show_cavity = False
         sh.background_type = "WORLD"
-        scene.display.render_aa = str(look.samples) if look.samples else "8"
+        scene.display.render_aa = workbench_aa(look.samples)
         return
     _lights(scene, body_length)
     _world_nodes(world, look.background)
@@ -158,8 +161,17 @@ def set_look(scene, look: Look, body_length: float) -> None:
         scene.eevee.taa_render_samples = look.samples or 32
 
 
+def workbench_aa(samples: int | None) -> str:
+    """Workbench anti-aliasing for a sample count: 1 is none, otherwise the next level it offers."""
+    if samples is None:
+        return "8"
+    if samples <= 1:
+        return "OFF"
+    return next((str(k) for k in (5, 8, 11, 16, 32) if samples <= k), "32")
+
+
 def _world_nodes(world, rgb):
-    tree = world.node_tree if getattr(world, "use_nodes", True) else None
+    tree = world.node_tree
     if tree is None:
         world.use_nodes = True
         tree = world.node_tree
