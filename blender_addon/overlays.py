@@ -8,6 +8,7 @@ support polygon and one frame-change handler for the caption text), so a saved
 
 from __future__ import annotations
 
+import atexit
 from dataclasses import dataclass, field
 
 import bpy
@@ -540,9 +541,21 @@ def _on_frame(scene, *args):
             update_caption(ob, scene.frame_current)
 
 
+def _ours(h) -> bool:
+    return getattr(h, "__name__", "") == _on_frame.__name__ and getattr(h, "__module__", "") == __name__
+
+
 def register_handlers() -> None:
     """Keep captions in step with the frame (the handler is not saved in .blend files: call after loading)."""
     handlers = bpy.app.handlers.frame_change_pre
-    if not any(getattr(h, "__name__", "") == _on_frame.__name__ and getattr(h, "__module__", "") == __name__
-               for h in handlers):
+    if not any(_ours(h) for h in handlers):
         handlers.append(_on_frame)
+        if getattr(bpy.app, "module", not bpy.app.binary_path):
+            # The bpy module (4.2) crashes at interpreter exit while a Python handler is still registered.
+            atexit.register(unregister_handlers)
+
+
+def unregister_handlers() -> None:
+    handlers = bpy.app.handlers.frame_change_pre
+    for h in [h for h in handlers if _ours(h)]:
+        handlers.remove(h)

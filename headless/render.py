@@ -240,31 +240,16 @@ def run_command(cmd: list[str]) -> int:
 
 
 def _dispatch(cmds: list[list[str]], executor: str) -> None:
-    if executor.startswith("dask://"):
-        try:
-            from distributed import Client
-        except ImportError:
-            raise UserError("--executor dask:// needs dask.distributed: pip install 'dask[distributed]'") from None
-        with Client(executor[len("dask://"):]) as client:
-            codes = client.gather(client.map(run_command, cmds, pure=False))
-    else:
-        procs = [subprocess.Popen(c) for c in cmds]
-        codes = []
-        try:
-            for p in procs:
-                codes.append(p.wait())
-                if codes[-1] != 0:
-                    break
-        finally:
-            for p in procs:
-                if p.poll() is None:
-                    p.terminate()
-                    p.wait()
-    bad = [i for i, c in enumerate(codes) if c != 0]
-    if bad or len(codes) < len(cmds):
-        k = bad[0] if bad else len(codes)
-        raise UserError(f"render worker {k} failed (exit code {codes[k] if bad else '?'}); "
-                        "see its message above")
+    """Run the frame chunks through the project's executor (local processes or Dask)."""
+    from .executors import make_executor
+    ex = make_executor(executor, len(cmds))
+    try:
+        codes = dict(ex.run_all(run_command, cmds))
+    finally:
+        ex.close()
+    bad = sorted(k for k, c in codes.items() if c != 0)
+    if bad:
+        raise UserError(f"render worker {bad[0]} failed (exit code {codes[bad[0]]}); see its message above")
 
 
 def _stage(job, job_file: Path, stage: str, stage_dir: Path) -> None:
