@@ -81,7 +81,8 @@ class Physics:
     contact_erp: float | None = None
     friction_erp: float | None = None
     contact_softness: float | None = None
-    """MuJoCo solref time constant in s (None: engine default 0.02 scaled to the timestep)."""
+    """MuJoCo contact solref time constant in s (None: 2 timesteps for geoms the file leaves
+    at MuJoCo's default 0.02 s, which is far too soft for a mm-sized body)."""
     gravity: float = 9.81
 
     def __post_init__(self):

@@ -19,11 +19,17 @@ ANGLES = DATA / "walking_fly1_joint_angles.csv"
 pytestmark = pytest.mark.skipif(not SDF.exists(), reason="NeuroMechFly data not present")
 
 
-def replay(tmp_path, engine, scene="treadmill", duration=0.2):
+def replay(tmp_path, engine, scene="treadmill", duration=0.2, **settings):
     out = tmp_path / f"{engine}_{scene}_{duration}.h5"
     simulate(RunConfig(str(SDF), str(out), Replay(ANGLES), engine=engine, units="mm-g", allow_outside_paths=True,
-                       scene=Scene(scene), duration=duration, progress=False))
+                       scene=Scene(scene), duration=duration, progress=False, **settings))
     return read_log(out)
+
+
+def weight_fraction(log) -> float:
+    """Mean vertical contact force over the second half of a run, against body weight."""
+    fz = log.data["contacts/normal_force"][:, :, 2].sum(1)
+    return float(fz[len(fz) // 2:].mean() / (log.attrs["total_mass"] * 9.81))
 
 
 def tracking_rms(log) -> float:
@@ -71,9 +77,7 @@ def test_pybullet_full_replay_and_weight_on_flat_ground(tmp_path):
     assert tracking_rms(log) < 0.06
     assert log.data["ball/rotation"][-1, 1] < -1e-2
     flat = replay(tmp_path, "pybullet", scene="flat", duration=0.3)
-    fz = flat.data["contacts/normal_force"][:, :, 2].sum(1)
-    weight = flat.attrs["total_mass"] * 9.81
-    assert abs(fz[len(fz) // 2:].mean() / weight - 1) < 0.1
+    assert abs(weight_fraction(flat) - 1) < 0.1
 
 
 @pytest.fixture(scope="module")
@@ -100,6 +104,59 @@ def test_engines_agree(pybullet_log, mujoco_log):
     assert (sa == sb).mean() >= 0.8
 
 
-@pytest.mark.xfail(strict=True, reason="known: in MuJoCo the ball turns backwards (docs/simulation.md)")
-def test_mujoco_ball_turns_forward(mujoco_log):
-    assert mujoco_log.data["ball/rotation"][-1, 1] < -1e-3
+def test_mujoco_ball_turns_forward(mujoco_log, tmp_path):
+    # It turned backwards while the ball's centre of mass sat one ball-centre offset below
+    # its hinges (a pendulum), and barely at all on MuJoCo's default 20 ms contacts.
+    log = mujoco_log
+    assert log.data["ball/rotation"][-1, 1] < -1e-2
+    assert analyze(log.path, tmp_path / "an", plots=False)["fictive_forward_speed_m_s"] > 0
+
+
+def test_mujoco_ball_turns_the_way_a_force_pushes_it():
+    """A tangential force on the top of a lone ball turns it by the rigid-body law, about
+    the axis r × F, in both engines: the ball's inertial sits at its hinges."""
+    import mujoco
+    import pybullet as pb
+    from scan2sim.headless.engines import make_engine
+    from scan2sim.headless.scene import Physics
+    from scan2sim.headless.source import open_source
+    steps, force = 20, 1e-6
+    turned = {}
+    for engine in ("pybullet", "mujoco"):
+        src = open_source(SDF, engine, "mm-g", allow_outside_paths=True)
+        e = make_engine(src, Scene("treadmill", contact_links=[]), Physics())
+        try:
+            e.build_scene(e.start_q)
+            centre, r, L = np.array(e.ball["position"]), e.ball["radius"], e.u.length
+            top, f = (centre + [0, 0, r]) * L, [force * e.u.force, 0, 0]
+            for _ in range(steps):
+                if engine == "pybullet":
+                    pb.applyExternalForce(e.ball_body, 2, f, top.tolist(), pb.WORLD_FRAME, physicsClientId=e.c)
+                    pb.stepSimulation(physicsClientId=e.c)
+                else:
+                    b = e._ball_body
+                    e.d.xfrc_applied[b, :3] = f
+                    e.d.xfrc_applied[b, 3:] = np.cross(top - e.d.xipos[b], f)
+                    mujoco.mj_step(e.m, e.d)
+            turned[engine] = e.observe().ball_rotation
+        finally:
+            e.close()
+            src.close()
+    inertia = 0.4 * e.ball["mass"] * r * r
+    expected = 0.5 * (force * r / inertia) * (steps * 5e-4) ** 2 * (1 + 1 / steps)  # semi-implicit Euler
+    for engine, rot in turned.items():
+        assert rot[1] == pytest.approx(expected, rel=0.05), engine
+        assert np.abs(rot[[0, 2]]).max() < 1e-3 * rot[1], engine
+
+
+def test_mujoco_untethered_replay_carries_its_weight_on_flat_ground(tmp_path):
+    # Diverged at ~6 ms while MuJoCo's 20 ms contacts let the fly sink and the PD was an
+    # explicit torque fighting the contacts and the soft (5 % leaking) locks.
+    pytest.importorskip("scan2sim.exporters.mjcf")
+    log = replay(tmp_path, "mujoco", scene="flat", duration=0.2, untether=True)
+    assert log.attrs["status"] == "finished"
+    assert abs(weight_fraction(log) - 1) < 0.1
+    assert tracking_rms(log) < 0.06
+    tarsi = [k for k, n in enumerate(log.link_names) if "Tarsus" in n]
+    fz = log.data["contacts/normal_force"][:, :, 2]
+    assert fz[:, tarsi].sum() > 0.8 * fz.sum()  # it stands on its feet, not on its belly

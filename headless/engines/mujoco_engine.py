@@ -1,9 +1,11 @@
 """MuJoCo: an MJCF file, with the scene (floor or ball, projectiles, contact pairs)
 added through MjSpec. Body geoms collide with the scene but not with each other
 (contype 2 / conaffinity 1 against the scene's 1 / 2), as in PyBullet, unless a pair is
-asked for. PD position control is the PyBullet-equivalent law (docs/simulation.md):
-τ = I (Kp (q* − q) / dt² + Kd (q̇* − q̇) / dt), I the DoF's effective inertia at the
-start posture, 1 / diag(M⁻¹). Values crossing this interface are SI."""
+asked for. PD position control is PyBullet's law (docs/simulation.md), desired
+acceleration Kp (q* − q) / dt² + Kd (q̇* − q̇) / dt, imposed as a soft joint equality
+constraint per DoF with that stiffness and damping, solved with the contacts (like
+PyBullet's constraint motors; applied as an explicit torque it fought the contacts
+and diverged on flat ground). Values crossing this interface are SI."""
 
 from __future__ import annotations
 
@@ -21,8 +23,28 @@ BODY_TYPE, BODY_AFFINITY = 2, 1
 SCENE_TYPE, SCENE_AFFINITY = 1, 2
 STIFF_STEPS = 2
 """Locks are stiff constraints: time constant of this many steps (MuJoCo's floor)."""
+MUJOCO_SOLREF = (0.02, 1.0)
+"""MuJoCo's default contact time constant assumes bodies of metres: a 1 mg fly standing
+on such contacts sinks ≈ g τ² ≈ 4 mm and barely touches a treadmill ball. Geoms left at
+this default get STIFF_STEPS timesteps instead (≈ 10 µm of sinking at 0.5 ms)."""
+STIFF_IMPEDANCE = 0.9999
+"""Impedance of the PD and lock constraints (MuJoCo's maximum): the fraction 1 − d of the
+unconstrained acceleration leaks through, and a tarsal segment of a few µg carrying the
+body's weight has a huge one (at the default 0.9–0.95 the legs buckled)."""
 PARK = 1e3
 """Projectiles wait this many body lengths away until thrown."""
+
+
+def _centred_inertial(body, mass: float, inertia: float):
+    """An explicit inertial at the body origin. MjSpec leaves `ipos` unset (NaN) unless
+    given, and the compiler then puts the centre of mass at the body's position
+    *again* (in the body frame): a treadmill ball would hang its mass one ball-centre
+    offset below the hinges, a pendulum that swung it backwards."""
+    body.mass = mass
+    body.inertia = [inertia] * 3
+    body.ipos = [0.0, 0.0, 0.0]
+    body.iquat = [1.0, 0.0, 0.0, 0.0]
+    body.explicitinertial = True
 
 
 class MuJoCoEngine:
@@ -95,11 +117,16 @@ class MuJoCoEngine:
         if self._ball_body is not None:
             self._ball_jnt = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"scan2sim_ball_{a}") for a in "xyz"]
         self._pd = np.zeros(len(names))
-        self._acc = np.zeros(len(names))
-        self._cap = np.zeros(len(names))
         self._mode = np.zeros(len(names), dtype=int)
-        self._M = np.zeros((m.nv, m.nv))
         self._inertia = None
+        locked = {n for n, _ in getattr(self, "_locks", [])}
+        self._locked = np.array([n in locked for n in names], dtype=bool)
+        eqs = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_EQUALITY, i): i for i in range(m.neq)}
+        self._eq = np.array([eqs.get(f"scan2sim_pd_{n}", -1) for n in names], dtype=int)
+        self._eq_col = {int(e): k for k, e in enumerate(self._eq) if e >= 0}
+        self._target = np.zeros(len(names))
+        self._stiff = np.zeros(len(names))
+        self._damp = np.zeros(len(names))
 
     # -- scene -------------------------------------------------------------------------------------------
     def lock(self, names: list[str], q: dict[str, float]):
@@ -111,11 +138,15 @@ class MuJoCoEngine:
     def build_scene(self, start_q, stance_q=None):
         self.reset(start_q)
         scene, L = self.scene, self.u.length
-        for name, value in getattr(self, "_locks", []):
+        locks = dict(getattr(self, "_locks", []))
+        for name in self.dof_names:
             k = self._col[name]
-            eq = self.spec.add_equality(type=mujoco.mjtEq.mjEQ_JOINT, name1=name,
-                                        data=[value * self._pos_scale[k]] + [0.0] * 11)
-            eq.solref = [STIFF_STEPS * self.timestep, 1.0]
+            eq = self.spec.add_equality(type=mujoco.mjtEq.mjEQ_JOINT, name1=name, name=f"scan2sim_pd_{name}",
+                                        data=[locks.get(name, 0.0) * self._pos_scale[k]] + [0.0] * 11)
+            eq.active = name in locks
+            eq.solimp = [STIFF_IMPEDANCE, STIFF_IMPEDANCE, 0.001, 0.5, 2.0]
+            if name in locks:
+                eq.solref = [STIFF_STEPS * self.timestep, 1.0]
         if scene.contact_links is not None:
             keep = set(scene.contact_links)
             for g in self.spec.geoms:
@@ -142,9 +173,7 @@ class MuJoCoEngine:
                 centre = ball_centre_under(np.asarray(pts), ball.radius, ball.press)
             body = world.add_body(name="scan2sim_ball", pos=centre * L)
             r, mass = ball.radius * L, ball.mass * self.u.mass
-            body.mass = mass
-            body.inertia = [0.4 * mass * r * r] * 3
-            body.explicitinertial = True
+            _centred_inertial(body, mass, 0.4 * mass * r * r)
             for axis, vec in zip("xyz", np.eye(3)):
                 body.add_joint(name=f"scan2sim_ball_{axis}", type=mujoco.mjtJoint.mjJNT_HINGE, axis=vec)
             body.add_geom(name="scan2sim_ball", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[r, 0, 0],
@@ -161,14 +190,16 @@ class MuJoCoEngine:
             body = world.add_body(name=f"scan2sim_projectile_{k}", pos=[PARK * L, k * L, 0])
             body.add_freejoint(name=f"scan2sim_projectile_{k}")
             r = p.radius * L
-            body.mass = p.mass * self.u.mass
-            body.inertia = [0.4 * body.mass * r * r] * 3
-            body.explicitinertial = True
+            mass = p.mass * self.u.mass
+            _centred_inertial(body, mass, 0.4 * mass * r * r)
             body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[r, 0, 0], contype=SCENE_TYPE,
                           conaffinity=SCENE_AFFINITY, mass=0)
-        if self.physics.contact_softness is not None:
-            for g in self.spec.geoms:
-                g.solref = [self.physics.contact_softness, 1.0]
+        soft = self.physics.contact_softness
+        for g in self.spec.geoms:
+            if soft is not None:
+                g.solref = [soft, 1.0]
+            elif np.allclose(g.solref, MUJOCO_SOLREF):
+                g.solref = [STIFF_STEPS * self.timestep, 1.0]
         self._compile()
         self._index()
         self._pending = sorted(range(len(scene.projectiles)), key=lambda k: scene.projectiles[k].time)
@@ -231,16 +262,16 @@ class MuJoCoEngine:
         return (inertia / scale)[np.atleast_1d(cols)]
 
     def set_position_targets(self, cols, q, qd, kp, kd, max_force):
-        """Stores the desired accelerations Kp (q* − q)/dt² + Kd (q̇* − q̇)/dt; `step` turns
-        them into torques through the mass matrix of the PD-driven DoFs, which decouples
-        the DoFs as PyBullet's joint motors do (a per-DoF inertia lets three hinges at one
-        point overshoot together)."""
-        d, dt = self.d, self.timestep
-        s = self._pos_scale[cols]
-        err = q * s - d.qpos[self._qadr[cols]]
-        derr = qd * s - d.qvel[self._vadr[cols]]
-        self._acc[cols] = kp * err / dt ** 2 + kd * derr / dt
-        self._cap[cols] = np.asarray(max_force) * self._force_scale[cols]
+        """Desired acceleration Kp (q* − q)/dt² + Kd (q̇* − q̇)/dt as a joint equality with
+        stiffness Kp/dt², damping Kd/dt (MuJoCo's negative solref) and the target moved to
+        q* + (Kd dt / Kp) q̇* to carry the target velocity. An equality has no force cap:
+        `max_force` is not applied in MuJoCo (its default never binds in PyBullet either)."""
+        dt = self.timestep
+        kp, kd = np.asarray(kp, float), np.asarray(kd, float)
+        lead = np.divide(kd * dt, kp, out=np.zeros_like(kp), where=kp > 0)
+        self._target[cols] = (np.asarray(q) + lead * np.asarray(qd)) * self._pos_scale[cols]
+        self._stiff[cols] = kp / dt ** 2
+        self._damp[cols] = kd / dt
         self._mode[cols] = 1
 
     def set_torques(self, cols, tau):
@@ -250,14 +281,13 @@ class MuJoCoEngine:
     def step(self):
         self._throw()
         m, d = self.m, self.d
-        pd = self._mode == 1
-        tau = self._pd.copy()
-        if pd.any():
-            mujoco.mj_fullM(m, d, self._M)
-            v = self._vadr[pd]
-            t = self._M[np.ix_(v, v)] @ self._acc[pd]
-            tau[pd] = np.clip(t, -self._cap[pd], self._cap[pd])
-        self._applied = tau
+        pd = (self._mode == 1) & ~self._locked
+        eq = self._eq[pd]
+        m.eq_data[eq, 0] = self._target[pd]
+        m.eq_solref[eq, 0] = -self._stiff[pd]
+        m.eq_solref[eq, 1] = -self._damp[pd]
+        d.eq_active[self._eq[~self._locked]] = pd[~self._locked]
+        tau = np.where(pd | self._locked, 0.0, self._pd)
         d.qfrc_applied[self._vadr] = tau
         mujoco.mj_step(m, d)
         self.time += self.timestep
@@ -291,7 +321,13 @@ class MuJoCoEngine:
         m, d, u = self.m, self.d, self.u
         q = d.qpos[self._qadr] / self._pos_scale
         qd = d.qvel[self._vadr] / self._pos_scale
-        tau = (d.qfrc_applied[self._vadr] + d.qfrc_actuator[self._vadr]) / self._force_scale
+        tau = d.qfrc_applied[self._vadr] + d.qfrc_actuator[self._vadr]
+        rows = np.flatnonzero(d.efc_type == int(mujoco.mjtConstraint.mjCNSTR_EQUALITY))
+        for r in rows:
+            k = self._eq_col.get(int(d.efc_id[r]))
+            if k is not None:
+                tau[k] += d.efc_force[r]  # a joint equality's Jacobian is +1 on its DoF
+        tau = tau / self._force_scale
         n = len(self.link_names)
         fn, ff, pt, w = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n)
         f6 = np.zeros(6)

@@ -139,7 +139,9 @@ class PyBulletEngine:
         if contact is not None:
             for name, i in self._link_index.items():
                 if name not in contact:
-                    pb.setCollisionFilterGroupMask(self.body, i, 1, 0, physicsClientId=c)
+                    # PyBullet pairs collide when (group A & mask B) OR (group B & mask A):
+                    # a zero mask alone still collides with everything; the group must go too.
+                    pb.setCollisionFilterGroupMask(self.body, i, 0, 0, physicsClientId=c)
         for a, b in scene.self_collisions:
             for n in (a, b):
                 if n not in self._link_index:
