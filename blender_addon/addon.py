@@ -16,8 +16,10 @@ def _preferences_class(package: str):
     class Scan2SimPreferences(bpy.types.AddonPreferences):
         bl_idname = package
         sim_python: StringProperty(
-            name="Simulator Python", subtype="FILE_PATH",
-            description="A Python with mujoco and pybullet, used to validate exports (Blender's has neither)")
+            name="scan2sim Python", subtype="FILE_PATH",
+            description="A Python with scan2sim and its simulators and mesh pipeline "
+                        "(pip install 'scan2sim[mesh,sim]'): validation, simulation, auto-rig and scan import run "
+                        "in it, since Blender's Python has neither mujoco, pybullet, scipy nor scikit-image")
 
         def draw(self, context):
             self.layout.prop(self, "sim_python")

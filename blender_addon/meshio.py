@@ -22,6 +22,13 @@ def load_mesh_file(path: str | Path, scale=(1.0, 1.0, 1.0)) -> tuple[np.ndarray,
 
 
 def new_mesh_data(name: str, verts: np.ndarray, tris: np.ndarray) -> bpy.types.Mesh:
+    """Mesh data holding exactly these triangles. Not Mesh.validate(): it also drops a face
+    that repeats another's vertices, which a closed pipeline mesh can hold (a two-sided fin)
+    and which the mesh then needs to stay watertight."""
+    tris = np.asarray(tris, dtype=np.int64).reshape(-1, 3)
+    if len(tris) and (tris.min() < 0 or tris.max() >= len(verts)):
+        raise ValueError(f"mesh {name!r}: a triangle refers to a vertex that does not exist")
+    tris = tris[(tris[:, 0] != tris[:, 1]) & (tris[:, 1] != tris[:, 2]) & (tris[:, 0] != tris[:, 2])]
     me = bpy.data.meshes.new(name)
     me.vertices.add(len(verts))
     me.vertices.foreach_set("co", np.asarray(verts, dtype=np.float32).ravel())
@@ -31,7 +38,6 @@ def new_mesh_data(name: str, verts: np.ndarray, tris: np.ndarray) -> bpy.types.M
     me.polygons.add(n)
     me.polygons.foreach_set("loop_start", np.arange(0, 3 * n, 3, dtype=np.int32))
     me.update(calc_edges=True)
-    me.validate(clean_customdata=False)
     return me
 
 

@@ -105,7 +105,8 @@ class SCAN2SIM_OT_import_model(_Op, bpy.types.Operator):
 
 
 class SCAN2SIM_OT_import_meshes(_Op, bpy.types.Operator):
-    """Import a folder of segment meshes (STL, OBJ, PLY), one object per file"""
+    """Import a folder of segment meshes (STL, OBJ, PLY), one object per file; a parts folder written by
+    `scan2sim mesh` also gives the part names and voxel size"""
 
     bl_idname = "scan2sim.import_meshes"
     bl_label = "Import segment meshes"
@@ -117,35 +118,89 @@ class SCAN2SIM_OT_import_meshes(_Op, bpy.types.Operator):
         return {"RUNNING_MODAL"}
 
     def run(self, context):
-        folder = Path(self.directory)
-        files = sorted(p for p in folder.glob("*") if p.suffix.lower() in MESH_EXTENSIONS) if folder.is_dir() else []
-        if not files:
-            raise UserError(f"import meshes: no STL, OBJ or PLY files in {folder}; pick the folder that holds them")
-        for f in files:
-            verts, tris = load_mesh_file(f, (self.scale,) * 3)
-            ob = bpy.data.objects.new(f.stem, new_mesh_data(f.stem, verts, tris))
-            context.collection.objects.link(ob)
-            props.ensure_object(ob)
-        self.report({"INFO"}, f"imported {len(files)} meshes")
+        obs = import_mesh_folder(context, Path(self.directory), self.scale)
+        self.report({"INFO"}, f"imported {len(obs)} meshes")
+
+
+def import_mesh_folder(context, folder: Path, scale: float = 1.0) -> list:
+    """One object per mesh file (named by the parts summary when there is one), selected."""
+    import json
+    files = sorted(p for p in folder.glob("*") if p.suffix.lower() in MESH_EXTENSIONS) if folder.is_dir() else []
+    if not files:
+        raise UserError(f"import meshes: no STL, OBJ or PLY files in {folder}; pick the folder that holds them")
+    names, voxel = {}, 0.0
+    summary = folder / "summary.json"
+    if summary.is_file():
+        try:
+            data = json.loads(summary.read_text())
+            names = {p["file"]: p["name"] for p in data.get("parts", [])}
+            voxel = min(float(v) for v in data["voxel_size_m"]) * scale
+        except (ValueError, KeyError, TypeError) as e:
+            raise UserError(f"import meshes: {summary} is not a scan2sim parts summary ({e}); "
+                            "remove it or re-run scan2sim mesh") from None
+    for ob in context.view_layer.objects:
+        ob.select_set(False)
+    obs = []
+    for f in files:
+        name = names.get(f.name, f.stem)
+        verts, tris = load_mesh_file(f, (scale,) * 3)
+        ob = bpy.data.objects.new(name, new_mesh_data(name, verts, tris))
+        context.collection.objects.link(ob)
+        props.ensure_object(ob).voxel_size = voxel
+        ob.select_set(True)
+        obs.append(ob)
+    context.view_layer.objects.active = obs[0]
+    return obs
 
 
 class SCAN2SIM_OT_import_scan(_Op, bpy.types.Operator):
-    """Run the mesh pipeline on a scan or label volume and import its part meshes"""
+    """Run the mesh pipeline (`scan2sim mesh`) on a scan or label volume and import its part meshes"""
 
     bl_idname = "scan2sim.import_scan"
     bl_label = "Import scan"
-    filepath: StringProperty(subtype="FILE_PATH")
-    directory_out: StringProperty(name="Output folder", subtype="DIR_PATH")
+    filepath: StringProperty(name="Scan", subtype="FILE_PATH",
+                             description="TIFF slice folder or stack, .npy/.npz, .nrrd, .nii(.gz) or DICOM folder")
+    directory_out: StringProperty(name="Parts folder", subtype="DIR_PATH",
+                                  description="Where the part meshes go (default: SCAN_parts beside the scan)")
+    overwrite: BoolProperty(name="Replace parts folder", default=False)
+    threshold: StringProperty(name="Threshold", default="otsu", description="Grey value of the body, or 'otsu'")
+    label_volume: BoolProperty(name="Label volume", default=False, description="The input holds segment ids")
+    labels: StringProperty(name="Labels", subtype="FILE_PATH", description="Label volume splitting the body")
+    names: StringProperty(name="Label names", subtype="FILE_PATH", description="JSON or CSV id -> name")
+    second_threshold: FloatProperty(name="Second threshold", default=0.0)
+    second_box: StringProperty(name="Second box", description="z0:z1,y0:y1,x0:x1 where the second threshold applies")
+    voxel_size: StringProperty(name="Voxel size", description="e.g. 3.27683um (default: from the file)")
+    decimate: FloatProperty(name="Keep faces", default=0.25, min=0.0, max=1.0)
+    options: StringProperty(name="More options", description="Further `scan2sim mesh` options, as on its command line")
+
+    def invoke(self, context, event):
+        context.window_manager.fileselect_add(self)
+        return {"RUNNING_MODAL"}
 
     def run(self, context):
-        try:
-            from scan2sim.mesh_pipeline.pipeline import mesh_volume
-        except ImportError as e:
-            raise UserError(f"import scan needs the mesh pipeline and its packages ({e.name} is missing); "
-                            "run `scan2sim mesh` outside Blender and import the part meshes") from None
-        out = Path(self.directory_out or Path(self.filepath).with_suffix("")) / "meshes"
-        mesh_volume(self.filepath, out)
-        return bpy.ops.scan2sim.import_meshes(directory=str(out))
+        import shlex
+        from .external import run_job
+        if not self.filepath:
+            raise UserError("import scan: give the scan (a TIFF folder or stack, .npy/.npz, .nrrd, .nii or DICOM)")
+        scan = Path(bpy.path.abspath(self.filepath)).resolve()
+        if not scan.exists():
+            raise UserError(f"import scan: {scan} does not exist")
+        out = Path(bpy.path.abspath(self.directory_out)) if self.directory_out else (
+            scan.parent / f"{scan.name.split('.')[0]}_parts")
+        argv = [str(scan), "--out", str(out), "--threshold", self.threshold, "--decimate", repr(self.decimate)]
+        if self.overwrite:
+            argv.append("--force")
+        if self.label_volume:
+            argv.append("--label-volume")
+        for flag, value in (("--labels", self.labels), ("--names", self.names), ("--voxel-size", self.voxel_size)):
+            if value:
+                argv += [flag, bpy.path.abspath(value) if flag != "--voxel-size" else value]
+        if self.second_box:
+            argv += ["--second-threshold", repr(self.second_threshold), "--second-box", self.second_box]
+        argv += shlex.split(self.options)
+        run_job("mesh_scan", {"argv": argv}, "import scan")
+        obs = import_mesh_folder(context, out)
+        self.report({"INFO"}, f"meshed {scan.name} into {len(obs)} parts in {out}")
 
 
 class SCAN2SIM_OT_add_link(_Op, bpy.types.Operator):
@@ -470,41 +525,42 @@ class SCAN2SIM_OT_zero_pose(_Op, bpy.types.Operator):
 
 
 class SCAN2SIM_OT_auto_rig(_Op, bpy.types.Operator):
-    """Auto-rig the selected meshes from a rig spec (YAML) with the mesh pipeline"""
+    """Auto-rig the selected meshes with the mesh pipeline: from a rig spec (YAML), or, without one, from their
+    layout (a tree of the parts that touch). The meshes are bound to the new bones where they are"""
 
     bl_idname = "scan2sim.auto_rig"
     bl_label = "Auto-rig"
-    spec: StringProperty(name="Rig spec", subtype="FILE_PATH")
+    spec: StringProperty(name="Rig spec", subtype="FILE_PATH",
+                         description="YAML rig spec (blank: guess the tree from how the meshes touch)")
+    root: StringProperty(name="Root", description="Without a spec: the root part (blank: the largest)")
+    dofs: EnumProperty(name="DoFs", description="Without a spec: the DoFs of every joint", default="PITCH",
+                       items=[("PITCH", "Hinge (pitch)", ""), ("PITCH_YAW", "Pitch and yaw", ""),
+                              ("BALL", "Roll, pitch, yaw", ""), ("NONE", "Fixed", "")])
+    density: FloatProperty(name="Density", default=1000.0, min=0.0, description="Without a spec: kg/m^3")
+    collision: EnumProperty(name="Collision", default="AUTO", items=[
+        ("AUTO", "From the spec", "The spec's collision kind (mesh without a spec)"), ("mesh", "Mesh", ""),
+        ("hull", "Convex hull", ""), ("capsule", "Capsule", ""), ("box", "Box", ""), ("sphere", "Sphere", ""),
+        ("vhacd", "Decomposition", "")])
+    voxel_size: FloatProperty(name="Voxel size", default=0.0, min=0.0, precision=9,
+                              description="Contact tolerance scale (m); 0: the imported parts' voxel size, else "
+                                          "0.4% of the selection's size")
+    model_name: StringProperty(name="Model name", default="model", description="Without a spec")
 
     def run(self, context):
-        try:
-            from scan2sim.mesh_pipeline import rig as rigmod
-        except ImportError as e:
-            raise UserError(f"auto-rig needs the mesh pipeline's packages ({e.name} is missing in Blender's Python); "
-                            "run `scan2sim build` outside Blender and import the model directory") from None
-        build = getattr(rigmod, "rig_meshes", None) or getattr(rigmod, "build_model", None)
-        if build is None:
-            raise UserError("auto-rig: this scan2sim's mesh pipeline has no rig builder yet; "
-                            "use `scan2sim build` and import the model directory")
-        import tempfile
-        import trimesh
-        obs = [o for o in context.selected_objects if o.type == "MESH"]
-        if not obs:
-            raise UserError("auto-rig: select the part meshes first")
-        tmp = Path(tempfile.mkdtemp(prefix="scan2sim_autorig_"))
-        dg = context.evaluated_depsgraph_get()
-        parts = {}
-        for ob in obs:
-            ob_eval = ob.evaluated_get(dg)
-            me = ob_eval.to_mesh()
-            try:
-                v, t = mesh_arrays(me)
-            finally:
-                ob_eval.to_mesh_clear()
-            m = matrix_np(ob_eval.matrix_world)
-            parts[ob.name] = trimesh.Trimesh(v @ m[:3, :3].T + m[:3, 3], t, process=False)
-        model = build(parts, rigmod.load_rig(self.spec), tmp)
-        build_scene(model, context.collection)
+        from .autorig import auto_rig
+        obs = sorted((o for o in context.selected_objects if o.type == "MESH"), key=lambda o: o.name)
+        layout = None
+        if not self.spec:
+            layout = {"name": self.model_name, "root": self.root, "dofs": self.dofs, "density": self.density,
+                      "collision": "mesh" if self.collision == "AUTO" else self.collision}
+        spec = bpy.path.abspath(self.spec) if self.spec else None
+        arm = auto_rig(context, obs, spec, layout, self.voxel_size,
+                       None if self.collision == "AUTO" else self.collision)
+        for ob in context.view_layer.objects:
+            ob.select_set(False)
+        arm.select_set(True)
+        context.view_layer.objects.active = arm
+        self.report({"INFO"}, f"rigged {len(obs)} meshes: {len(arm.data.bones)} bones")
 
 
 class SCAN2SIM_OT_show_inertia(_Op, bpy.types.Operator):
@@ -651,8 +707,121 @@ class SCAN2SIM_OT_export_model(_Op, bpy.types.Operator):
 
 
 
+class SCAN2SIM_OT_load_log(_Op, bpy.types.Operator):
+    """Replay a run log (run.h5) on the active rig: keyframes and overlays (contact forces, centre of mass,
+    support polygon); scrub the timeline to move through the run"""
+
+    bl_idname = "scan2sim.load_log"
+    bl_label = "Load log"
+    filepath: StringProperty(subtype="FILE_PATH")
+    filter_glob: StringProperty(default="*.h5;*.hdf5", options={"HIDDEN"})
+    fps: FloatProperty(name="Frame rate", default=30.0, min=0.01)
+    speed: FloatProperty(name="Speed", default=1.0, min=1e-6, description="0.1: ten times slower than real time")
+
+    def invoke(self, context, event):
+        context.window_manager.fileselect_add(self)
+        return {"RUNNING_MODAL"}
+
+    def run(self, context):
+        from .simulate import replay_on
+        path = self.filepath or context.scene.scan2sim.log_path
+        if not path:
+            raise UserError("load log: give the run.h5 that 'scan2sim simulate' wrote")
+        rp = replay_on(context, active_rig(context), path, self.fps, self.speed)
+        context.scene.scan2sim.log_path = path
+        for w in rp.warnings:
+            self.report({"WARNING"}, w)
+        self.report({"INFO"}, f"loaded {rp.log.n_steps} steps onto frames {rp.timeline.frame_start}.."
+                              f"{rp.timeline.frame_end}")
+
+
+class SCAN2SIM_OT_simulate(_Op, bpy.types.Operator):
+    """Simulate the active rig with `scan2sim simulate` in the configured scan2sim Python, then load the log"""
+
+    bl_idname = "scan2sim.simulate"
+    bl_label = "Simulate"
+    _run = None
+    _timer = None
+    _arm = None
+
+    def settings(self, context):
+        from .simulate import SimSettings
+        s = context.scene.scan2sim
+        arm = active_rig(context)
+        out = s.sim_out or str(Path(bpy.app.tempdir or "/tmp") / "scan2sim" / f"{arm.name}.h5")
+        return SimSettings(Path(out), s.sim_engine, s.sim_duration, s.sim_timestep, s.sim_scene, s.export_units,
+                           s.sim_replay)
+
+    def _start(self, context):
+        from .simulate import start
+        arm = active_rig(context)
+        if arm is None:
+            raise UserError("simulate: select the rig (an armature) to simulate")
+        self._arm = arm.name
+        self._run = start(arm, self.settings(context))
+        context.scene.scan2sim.sim_progress = 0.0
+        context.scene.scan2sim.sim_status = "running"
+
+    def _finish(self, context) -> None:
+        s = context.scene.scan2sim
+        try:
+            path = self._run.check()
+        except UserError:
+            s.sim_status = "failed"
+            raise
+        s.sim_progress = 1.0
+        s.sim_status = "done"
+        s.log_path = str(path)
+        from .simulate import replay_on
+        rp = replay_on(context, bpy.data.objects[self._arm], path)
+        self.report({"INFO"}, f"simulated {self._run.duration:g} s; replaying {rp.log.n_steps} steps on frames "
+                              f"{rp.timeline.frame_start}..{rp.timeline.frame_end}")
+
+    def run(self, context):
+        """Blocking (scripts, background mode): start, wait, load."""
+        self._start(context)
+        self._finish(context)
+
+    def invoke(self, context, event):
+        try:
+            self._start(context)
+        except UserError as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.25, window=context.window)
+        wm.modal_handler_add(self)
+        return {"RUNNING_MODAL"}
+
+    def modal(self, context, event):
+        if event.type == "ESC":
+            self._run.cancel()
+            self._stop(context)
+            context.scene.scan2sim.sim_status = "cancelled"
+            return {"CANCELLED"}
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        context.scene.scan2sim.sim_progress = self._run.progress
+        for area in context.screen.areas if context.screen else ():
+            area.tag_redraw()
+        if self._run.poll() is None:
+            return {"PASS_THROUGH"}
+        self._stop(context)
+        try:
+            self._finish(context)
+        except UserError as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        return {"FINISHED"}
+
+    def _stop(self, context):
+        if self._timer is not None:
+            context.window_manager.event_timer_remove(self._timer)
+            self._timer = None
+
+
 CLASSES = (SCAN2SIM_OT_import_model, SCAN2SIM_OT_import_meshes, SCAN2SIM_OT_import_scan, SCAN2SIM_OT_add_link,
            SCAN2SIM_OT_add_dof, SCAN2SIM_OT_remove_dof, SCAN2SIM_OT_move_dof, SCAN2SIM_OT_sync_limits,
            SCAN2SIM_OT_set_masses, SCAN2SIM_OT_set_collision, SCAN2SIM_OT_mirror, SCAN2SIM_OT_zero_pose,
            SCAN2SIM_OT_auto_rig, SCAN2SIM_OT_show_inertia, SCAN2SIM_OT_check, SCAN2SIM_OT_lint_jump,
-           SCAN2SIM_OT_export_model)
+           SCAN2SIM_OT_export_model, SCAN2SIM_OT_load_log, SCAN2SIM_OT_simulate)

@@ -181,5 +181,31 @@ class SCAN2SIM_PT_export(_Panel, bpy.types.Panel):
             layout.label(text="Select a rig to export")
 
 
+class SCAN2SIM_PT_simulate(_Panel, bpy.types.Panel):
+    bl_label = "Simulate"
+    bl_idname = "SCAN2SIM_PT_simulate"
+
+    def draw(self, context):
+        layout = self.layout
+        s = context.scene.scan2sim
+        arm = active_rig(context)
+        col = layout.column()
+        for name in ("sim_engine", "sim_scene", "sim_duration", "sim_timestep", "sim_replay", "sim_out"):
+            col.prop(s, name)
+        row = layout.row()
+        row.enabled = arm is not None and s.sim_status != "running"
+        row.operator("scan2sim.simulate", icon="PLAY")
+        if s.sim_status:
+            row = layout.row()
+            row.prop(s, "sim_progress", text=s.sim_status.capitalize(), slider=True)
+        row = layout.row(align=True)
+        row.enabled = arm is not None
+        row.operator("scan2sim.load_log", icon="FILE_CACHE")
+        if s.log_path:
+            layout.label(text=f"Log: {bpy.path.basename(s.log_path)}")
+        if arm is None:
+            layout.label(text="Select a rig to simulate it or load a log onto it")
+
+
 CLASSES = (SCAN2SIM_UL_dofs, SCAN2SIM_UL_lint, SCAN2SIM_PT_import, SCAN2SIM_PT_rig, SCAN2SIM_PT_physics,
-           SCAN2SIM_PT_check, SCAN2SIM_PT_export)
+           SCAN2SIM_PT_check, SCAN2SIM_PT_export, SCAN2SIM_PT_simulate)

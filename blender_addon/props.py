@@ -112,6 +112,9 @@ class Scan2SimObject(bpy.types.PropertyGroup):
     shape: EnumProperty(name="Shape", items=SHAPES, default="MESH",
                         description="Exported as this primitive instead of its mesh (set by import)")
     size: FloatVectorProperty(name="Size", size=3, precision=9, default=(0.0, 0.0, 0.0))
+    voxel_size: FloatProperty(name="Voxel size", min=0.0, default=0.0, precision=9,
+                              description="Voxel size (m) of the scan this part was meshed from (0: unknown); "
+                                          "auto-rig's contact tolerance")
 
 
 class Scan2SimMusclePoint(bpy.types.PropertyGroup):
@@ -160,6 +163,21 @@ class Scan2SimScene(bpy.types.PropertyGroup):
     export_path: StringProperty(name="Path", subtype="FILE_PATH")
     default_density: FloatProperty(name="Density", min=0.0, default=1000.0)
     target_mass: FloatProperty(name="Target mass", min=0.0, default=1e-6, precision=9)
+    sim_engine: EnumProperty(name="Engine", items=[("mujoco", "MuJoCo", "MJCF"), ("pybullet", "PyBullet", "SDF")],
+                             default="mujoco")
+    sim_duration: FloatProperty(name="Duration", min=0.0, default=0.1, precision=4, unit="TIME_ABSOLUTE",
+                                description="Simulated seconds")
+    sim_timestep: FloatProperty(name="Timestep", min=1e-7, default=5e-4, precision=6, description="s")
+    sim_scene: EnumProperty(name="Scene", items=[("flat", "Flat ground", ""), ("tethered", "Tethered", ""),
+                                                 ("treadmill", "Treadmill ball", "")], default="flat")
+    sim_replay: StringProperty(name="Joint angles", subtype="FILE_PATH",
+                               description="Joint-angle table (CSV or HDF5, columns named by DoF) to replay; "
+                                           "blank: a passive body")
+    sim_out: StringProperty(name="Log", subtype="FILE_PATH",
+                            description="run.h5 to write (blank: a temporary file); the model is exported beside it")
+    sim_progress: FloatProperty(name="Progress", min=0.0, max=1.0, subtype="FACTOR")
+    sim_status: StringProperty(name="Status")
+    log_path: StringProperty(name="Log", subtype="FILE_PATH", description="The run log last loaded")
 
 
 CLASSES = (Scan2SimDof, Scan2SimLink, Scan2SimObject, Scan2SimMusclePoint, Scan2SimMuscle, Scan2SimRig,
