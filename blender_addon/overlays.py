@@ -28,7 +28,8 @@ class ArrowStyle:
     split: bool = False
     """Draw the normal and friction parts as two arrows."""
     scale: float | None = None
-    """Arrow length per newton (m/N); None: one body weight is half a body length."""
+    """Arrow length per newton (m/N); None: the log's typical large force (95th percentile of the
+    arrows over the threshold) is 0.4 body lengths."""
     threshold: float | None = None
     """Forces below this (N) draw nothing; None: 1 % of the body weight."""
     width: float | None = None
@@ -206,6 +207,9 @@ class _Ctx:
     ground: float
     weight: float
 
+    arrow_scale: float = 1.0
+    """Automatic arrow length per newton (set by force_arrows)."""
+
     @property
     def threshold(self) -> float:
         t = self.options.arrows.threshold
@@ -230,7 +234,7 @@ def build(scene, log, tl, collection, options: OverlayOptions, length: float, gr
     ctx = _Ctx(scene, log, tl, collection, options, float(length), float(ground), body_weight(log, options))
     out: dict[str, list] = {}
     if options.arrows.show:
-        out["arrows"] = force_arrows(ctx)
+        out["arrows"] = force_arrows(ctx, link_groups)
     if options.com.show:
         out["com"] = centre_of_mass(ctx)
     if options.support.show:
@@ -255,14 +259,14 @@ def _arrow(ctx: _Ctx, name: str, rgba, points: np.ndarray, forces: np.ndarray) -
     """One arrow (shaft + head) from `points` along `forces` (per frame); hidden below the threshold."""
     from .replay import set_vector_keys
     st = ctx.options.arrows
-    scale = st.scale if st.scale is not None else 0.5 * ctx.length / ctx.weight
+    scale = st.scale if st.scale is not None else ctx.arrow_scale
     width = st.width if st.width is not None else 0.012 * ctx.length
     mag = np.linalg.norm(forces, axis=1)
     hidden = ~(np.isfinite(points).all(1) & np.isfinite(mag) & (mag >= ctx.threshold) & (mag > 0))
     n = len(mag)
     direction = np.where(hidden[:, None], (0.0, 0.0, 1.0), forces / np.where(mag > 0, mag, 1.0)[:, None])
     length = np.where(hidden, 0.0, mag * scale)
-    head = np.minimum(6.0 * width, 0.45 * length)
+    head = np.minimum(6.0 * width, 0.35 * length)
     shaft = length - head
     base = np.where(hidden[:, None], 0.0, points)
     rot = z_to(direction)
@@ -287,19 +291,53 @@ def _arrow(ctx: _Ctx, name: str, rgba, points: np.ndarray, forces: np.ndarray) -
     return [shaft_ob, head_ob]
 
 
-def force_arrows(ctx: _Ctx) -> list:
-    """One arrow per link that ever touches with a force over the threshold (two when split)."""
+def contact_slots(ctx: _Ctx, groups: dict[str, list[str]] | None) -> dict[str, list[int]]:
+    """Arrow slots: one per group (a leg's tarsal links) and one per other link, as log columns."""
+    index = {n: i for i, n in enumerate(ctx.log.link_names)}
+    slots, used = {}, set()
+    for name, links in (groups or {}).items():
+        cols = [index[n] for n in links if n in index]
+        if cols:
+            slots[name] = cols
+            used.update(cols)
+    for n, k in index.items():
+        if k not in used:
+            slots[n] = [k]
+    return slots
+
+
+def _slot_contact(force: np.ndarray, normal: np.ndarray, points: np.ndarray, cols: list[int]):
+    """Summed force of a slot's links and its point: the mean of their contact points weighted
+    by normal force (as the log's per-link points are), per frame."""
+    total = force[:, cols].sum(1)
+    w = np.linalg.norm(normal[:, cols], axis=-1) * np.isfinite(points[:, cols]).all(-1)
+    p = np.nan_to_num(points[:, cols])
+    ws = w.sum(1)
+    point = np.where(ws[:, None] > 0, (p * w[..., None]).sum(1) / np.where(ws > 0, ws, 1)[:, None], np.nan)
+    return point, total
+
+
+def force_arrows(ctx: _Ctx, groups: dict[str, list[str]] | None = None) -> list:
+    """One arrow per contact slot (a leg, or a link outside the legs) that ever pushes over the
+    threshold; two per slot when normal and friction are split."""
     log, tl = ctx.log, ctx.tl
     normal, friction, points = tl.at(log.normal), tl.at(log.friction), tl.at(log.point)
     out = []
     parts = [("", normal + friction, ctx.options.arrows.color)] if not ctx.options.arrows.split else [
         (" normal", normal, ctx.options.arrows.color), (" friction", friction, ctx.options.arrows.friction_color)]
-    for k, link in enumerate(log.link_names):
+    arrows, drawn = [], []
+    for slot, cols in contact_slots(ctx, groups).items():
         for suffix, force, rgba in parts:
-            mag = np.linalg.norm(force[:, k], axis=1)
-            if not (np.isfinite(points[:, k]).all(1) & (mag >= ctx.threshold) & (mag > 0)).any():
-                continue
-            out += _arrow(ctx, f"force {link}{suffix}", rgba, points[:, k], force[:, k])
+            point, total = _slot_contact(force, normal, points, cols)
+            mag = np.linalg.norm(total, axis=1)
+            shown = np.isfinite(point).all(1) & (mag >= ctx.threshold) & (mag > 0)
+            if shown.any():
+                arrows.append((f"force {slot}{suffix}", rgba, point, total))
+                drawn.append(mag[shown])
+    big = float(np.percentile(np.concatenate(drawn), 95)) if drawn else ctx.weight
+    ctx.arrow_scale = 0.4 * ctx.length / (big or ctx.weight)
+    for name, rgba, point, total in arrows:
+        out += _arrow(ctx, name, rgba, point, total)
     return out
 
 
@@ -381,22 +419,21 @@ def inside_polygon(p, polygon: np.ndarray) -> bool:
 
 
 def stance_feet(ctx: _Ctx, groups: dict[str, list[str]]) -> list[np.ndarray]:
-    """Per frame: (k, 3) contact points of the feet (groups) in stance."""
+    """Per frame: (k, 3) contact points of the feet (groups) whose summed normal force passes the threshold."""
     log, tl = ctx.log, ctx.tl
     index = {n: i for i, n in enumerate(log.link_names)}
-    normal = np.linalg.norm(tl.at(log.normal), axis=-1)
-    points = tl.at(log.point)
-    cols = [[index[n] for n in links if n in index] for links in groups.values()]
-    cols = [c for c in cols if c]
-    out = []
-    for i in range(len(tl.frames)):
-        feet = []
-        for c in cols:
-            on = [k for k in c if normal[i, k] >= ctx.threshold and np.isfinite(points[i, k]).all()]
-            if on:
-                feet.append(points[i, on].mean(0))
-        out.append(np.asarray(feet).reshape(-1, 3))
-    return out
+    normal, points = tl.at(log.normal), tl.at(log.point)
+    feet = []
+    for links in groups.values():
+        cols = [index[n] for n in links if n in index]
+        if cols:
+            point, total = _slot_contact(normal, normal, points, cols)
+            on = (np.linalg.norm(total, axis=1) >= ctx.threshold) & np.isfinite(point).all(1)
+            feet.append(np.where(on[:, None], point, np.nan))
+    if not feet:
+        return [np.zeros((0, 3))] * len(tl.frames)
+    stacked = np.stack(feet, axis=1)
+    return [f[np.isfinite(f).all(1)] for f in stacked]
 
 
 def support_polygon(ctx: _Ctx, groups: dict[str, list[str]] | None) -> list:
@@ -517,7 +554,8 @@ def place_caption(scene, camera=None) -> None:
         if "scan2sim_caption" not in ob or camera is None:
             continue
         cam = camera.data
-        d = max(cam.clip_start * 4.0, 1e-9)
+        # Just past the near clipping plane: in front of everything, never clipped.
+        d = cam.clip_start + 0.02 * (cam.clip_end - cam.clip_start)
         aspect = scene.render.resolution_x * scene.render.pixel_aspect_x / max(
             scene.render.resolution_y * scene.render.pixel_aspect_y, 1e-9)
         if cam.type == "ORTHO":

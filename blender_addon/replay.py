@@ -417,6 +417,10 @@ def ground_height(log: LogData) -> float:
     for source in (log.attrs, log.scene):
         if source.get("ground_height") is not None:
             return float(source["ground_height"])
+    ball = log.ball or {}
+    if ball.get("position") is not None and ball.get("radius"):
+        # On the treadmill the overlays lie in the plane touching the top of the ball.
+        return float(ball["position"][2]) + float(ball["radius"])
     pts = log.point.reshape(-1, 3)
     pts = pts[np.isfinite(pts).all(1)]
     if len(pts):
@@ -460,7 +464,7 @@ def _ball(log: LogData, tl: Timeline, collection):
     me = bpy.data.meshes.new("scan2sim ball")
     import bmesh
     bm = bmesh.new()
-    bmesh.ops.create_uvsphere(bm, u_segments=32, v_segments=16, radius=radius)
+    bmesh.ops.create_uvsphere(bm, u_segments=64, v_segments=32, radius=radius)
     bm.to_mesh(me)
     bm.free()
     me.materials.append(_checker_material("scan2sim ball light", (0.85, 0.80, 0.65, 1.0)))

@@ -110,6 +110,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--camera", default="iso", help="iso, side, front, top or follow (follows the CoM)")
     g.add_argument("--camera-blend", metavar="FILE[:CAMERA]", help="use a camera object from a .blend file")
     g.add_argument("--ortho", action="store_true", help="orthographic camera")
+    g.add_argument("--zoom", type=float, default=1.0, help="closer (> 1) or farther (< 1) than the fitted framing")
     g.add_argument("--resolution", type=_resolution, default=(1280, 720), metavar="WxH")
     g.add_argument("--engine", choices=("workbench", "eevee", "cycles"), default="workbench")
     g.add_argument("--samples", type=int, help="anti-aliasing (Workbench: 1, 5, 8, 11, 16, 32) or render samples")
@@ -178,7 +179,7 @@ def job_from_args(args):
     return Job(
         log=_abs(args.log), out=_abs(args.out), model=_abs(args.model), model_units=args.model_units,
         model_dir=_abs(args.model_dir), allow_outside_paths=args.allow_outside_paths, camera=args.camera,
-        camera_blend=camera_blend, ortho=args.ortho, fps=args.fps, speed=args.speed, t_start=args.start,
+        camera_blend=camera_blend, ortho=args.ortho, zoom=args.zoom, fps=args.fps, speed=args.speed, t_start=args.start,
         t_end=args.end, stride=args.stride, first_frame=first, last_frame=last, resolution=tuple(args.resolution),
         engine=args.engine, samples=args.samples, transparent=args.transparent,
         video=None if args.no_video else _abs(args.video or str(Path(args.out) / VIDEO_NAME.format(stem=log.stem))),

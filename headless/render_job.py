@@ -97,6 +97,24 @@ def _frame_list(job: Job, tl: replay.Timeline) -> list[int]:
     return frames
 
 
+def _see_through(arm, alpha: float) -> None:
+    """Body materials at `alpha` (meshes without one get a shared grey), to show the CoM inside."""
+    plain = None
+    for ob in arm.children_recursive:
+        if ob.type != "MESH" or ob.hide_render:
+            continue
+        if not ob.material_slots or ob.material_slots[0].material is None:
+            if plain is None:
+                plain = bpy.data.materials.new("scan2sim body")
+                overlays.set_color(plain, (0.8, 0.8, 0.8, alpha))
+            if not ob.material_slots:
+                ob.data.materials.append(None)
+            ob.material_slots[0].link = "OBJECT"
+            ob.material_slots[0].material = plain
+    for m in {s.material for ob in arm.children_recursive for s in ob.material_slots if s.material}:
+        overlays.set_color(m, (*m.diffuse_color[:3], alpha))
+
+
 def build(job: Job) -> Prepared:
     """A fresh file holding the rig animated from the log, its overlays, camera and look."""
     log = load_for_render(job.log)
@@ -112,8 +130,7 @@ def build(job: Job) -> Prepared:
         if ob.scan2sim.role == "COLLISION":
             ob.hide_render = ob.hide_viewport = True
     if job.body_alpha < 1.0:
-        for m in {s.material for ob in arm.children_recursive for s in ob.material_slots if s.material}:
-            overlays.set_color(m, (*m.diffuse_color[:3], job.body_alpha))
+        _see_through(arm, job.body_alpha)
     groups = tarsal_links(log.link_names) or None
     dof_links = {d.name: j.child for j in model.joints for d in j.dofs}
     opts = replay.ReplayOptions(fps=job.fps, speed=job.speed, t_start=job.t_start, t_end=job.t_end,
@@ -127,7 +144,7 @@ def build(job: Job) -> Prepared:
     if job.camera_blend:
         render_scene.camera_from_blend(scene, job.camera_blend)
     else:
-        render_scene.add_camera(scene, job.camera, rp.timeline, length, ortho=job.ortho)
+        render_scene.add_camera(scene, job.camera, rp.timeline, length, ortho=job.ortho, zoom=job.zoom)
     overlays.place_caption(scene)
     render_scene.set_png_output(scene)
     return Prepared(_frame_list(job, rp.timeline), rp.timeline.fps, rp.warnings, rp)

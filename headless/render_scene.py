@@ -58,8 +58,8 @@ def _half_fov(scene) -> float:
 
 
 def add_camera(scene, preset: str, tl: Timeline, body_length: float, ortho: bool = False,
-               margin: float = 1.15) -> bpy.types.Object:
-    """A camera of `preset` framing the whole motion (or the body, following the CoM)."""
+               margin: float = 1.15, zoom: float = 1.0) -> bpy.types.Object:
+    """A camera of `preset` framing the whole motion (or the body, following the CoM); `zoom` > 1 closer."""
     if preset not in VIEW:
         raise UserError(f"unknown camera {preset!r}; use one of {', '.join(CAMERAS)} or --camera-blend FILE")
     direction, up = VIEW[preset]
@@ -72,8 +72,11 @@ def add_camera(scene, preset: str, tl: Timeline, body_length: float, ortho: bool
     else:
         lo, hi = pts.min(0), pts.max(0)
         centre = 0.5 * (lo + hi)
-        radius = 0.5 * float(np.linalg.norm(hi - lo)) + 0.5 * body_length
-    radius *= margin
+        # Link origins sit inside the body: a little more than them holds wing and leg tips.
+        radius = 0.5 * float(np.linalg.norm(hi - lo)) + 0.2 * body_length
+    if not zoom > 0:
+        raise UserError(f"--zoom must be positive (got {zoom})")
+    radius *= margin / zoom
     cam_data = bpy.data.cameras.new(f"camera {preset}")
     cam_data.lens, cam_data.sensor_width, cam_data.sensor_fit = LENS, SENSOR, "AUTO"
     distance = radius / np.sin(_half_fov(scene))

@@ -20,6 +20,7 @@ class Job:
     camera: str = "iso"
     camera_blend: str | None = None
     ortho: bool = False
+    zoom: float = 1.0
     fps: float = 30.0
     speed: float = 1.0
     t_start: float | None = None

@@ -1,0 +1,128 @@
+"""Render benchmark: time per frame at 1280x720 (Workbench) with and without the
+overlays, side by side in one run, and 2 parallel render workers against 1.
+
+    /work/venv-blender/bin/python bench/bench_render.py [--frames 12] [--log RUN.h5 --model MODEL]
+
+Without --log it renders the sample insect (27 links) gliding over the ground with a
+tripod gait's contacts (six force arrows, CoM marker + trail, support polygon, caption).
+Per-frame times are render calls only (scene built once per variant, then frames
+rendered alternately, best of --repeats); the worker comparison is the whole job
+(`scan2sim render ... --workers N --no-video`) wall time, including process start-up."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+import bpy
+
+from scan2sim.exporters.model_json import write_model_json
+from scan2sim.exporters.sample import sample_model
+from scan2sim.headless import render, render_job
+from scan2sim.headless.legs import leg_tips
+from scan2sim.headless.render_spec import Job
+from scan2sim.headless.render_synthetic import Step, write_log
+
+
+def walking_log(folder: Path, seconds: float = 1.0, dt: float = 1e-3) -> tuple[Path, Path]:
+    """The sample insect translating along +x at 10 mm/s with tripod stance phases at 10 Hz."""
+    meshes = folder / "meshes_src"
+    model = sample_model(meshes)
+    model_dir = folder / "model"
+    write_model_json(model, model_dir)
+    tips = leg_tips([lk.name for lk in model.links])
+    tripod = {leg: (0 if leg in ("LF", "RM", "LH") else 1) for leg in tips}
+    rest = {lk.name: (np.asarray(lk.pose.xyz), lk.pose.quat) for lk in model.links}
+    ground = min(p[2] for p, _ in rest.values()) - 2e-4
+    com0 = model.center_of_mass()
+    weight = model.total_mass() * 9.81
+    steps = []
+    for i in range(int(round(seconds / dt)) + 1):
+        t = i * dt
+        shift = np.array([0.01 * t, 0, 0])
+        phase = int(t * 20) % 2
+        contacts = {}
+        for leg, link in tips.items():
+            if tripod[leg] == phase:
+                p = rest[link][0] + shift
+                contacts[link] = ((p[0], p[1], ground), (0, 0, weight / 3), (0.1 * weight / 3, 0, 0))
+        steps.append(Step(t, {n: (p + shift, q) for n, (p, q) in rest.items()}, contacts, tuple(com0 + shift)))
+    log = folder / "run.h5"
+    write_log(log, model, steps, model_file=str(model_dir), flush_every=200,
+              scene={"kind": "flat", "ground_height": float(ground)})
+    return log, model_dir
+
+
+def _job(log, model, out, overlays: bool, frames: int, workers: int = 1) -> Job:
+    parser = argparse.ArgumentParser()
+    render.add_arguments(parser)
+    argv = [str(log), "--model", str(model), "--out", str(out), "--frames", f"1:{frames}", "--no-video", "--quiet",
+            "--workers", str(workers)]
+    if not overlays:
+        argv += ["--no-arrows", "--no-com", "--no-support", "--no-caption"]
+    return render.job_from_args(parser.parse_args(argv))
+
+
+def per_frame(blends: dict[str, Path], frames: list[int], out: Path, repeats: int) -> dict[str, float]:
+    best = {k: float("inf") for k in blends}
+    for _ in range(repeats):
+        for name, blend in blends.items():
+            render_job.open_blend(blend)
+            render_job.render_frames(frames[:1], out / name, progress=False)  # warm: shaders, mesh upload
+            t0 = time.perf_counter()
+            render_job.render_frames(frames, out / name, progress=False)
+            best[name] = min(best[name], (time.perf_counter() - t0) / len(frames))
+    return best
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--frames", type=int, default=12)
+    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--log")
+    ap.add_argument("--model")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory(prefix="bench-render-") as tmp:
+        tmp = Path(tmp)
+        log, model = (Path(args.log), Path(args.model)) if args.log else walking_log(tmp)
+        blends = {}
+        for name, on in (("with overlays", True), ("without overlays", False)):
+            job = _job(log, model, tmp / "o", on, args.frames)
+            t0 = time.perf_counter()
+            prep = render_job.build(job)
+            built = time.perf_counter() - t0
+            blends[name] = tmp / f"{name.replace(' ', '_')}.blend"
+            render_job.save_blend(blends[name])
+            print(f"{name}: scene built in {built:.2f} s, {len(bpy.data.objects)} objects", file=sys.stderr)
+        frames = prep.frames[:args.frames]
+        times = per_frame(blends, frames, tmp / "frames", args.repeats)
+        on, off = times["with overlays"], times["without overlays"]
+        print(f"\n1280x720 Workbench, {len(frames)} frames, best of {args.repeats}")
+        print(f"| variant | s / frame |\n|---|---|")
+        print(f"| without overlays | {off:.3f} |\n| with overlays | {on:.3f} |")
+        print(f"overlay overhead: {100 * (on / off - 1):+.1f} % (target <= 20 %)")
+
+        walls = {}
+        for workers in (1, 2, 1, 2):
+            job = _job(log, model, tmp / f"w{workers}", True, args.frames, workers)
+            t0 = time.perf_counter()
+            render.execute(job)
+            walls[workers] = min(walls.get(workers, float("inf")), time.perf_counter() - t0)
+        print(f"\nwhole job, {args.frames} frames: 1 worker {walls[1]:.1f} s, 2 workers {walls[2]:.1f} s, "
+              f"speed-up x{walls[1] / walls[2]:.2f} (target >= 1.7)")
+        self_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        child_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+        print(f"peak memory: this process {self_mb:.0f} MB, largest worker {child_mb:.0f} MB")
+        print(f"cores: {os.cpu_count()}, load average {os.getloadavg()[0]:.1f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
