@@ -1,5 +1,5 @@
 """A tripod network of phase oscillators driving Ekeberg muscles walks NeuroMechFly
-forward on the treadmill."""
+forward on the treadmill, in PyBullet and in MuJoCo."""
 
 from pathlib import Path
 
@@ -28,14 +28,17 @@ def test_tripod_network_shape():
     assert biases[("LF", "RM")] == 0 and abs(biases[("LF", "RF")]) == pytest.approx(np.pi)
 
 
-def test_tripod_walks_forward_on_treadmill(tmp_path):
+@pytest.mark.parametrize("engine", ["pybullet", "mujoco"])
+def test_tripod_walks_forward_on_treadmill(tmp_path, engine):
+    if engine == "mujoco":
+        pytest.importorskip("scan2sim.exporters.mjcf")
     net = tmp_path / "tripod.yaml"
     net.write_text(yaml.safe_dump(tripod_from_replay(DATA / "walking_fly1_joint_angles.csv")))
     out = tmp_path / "osc.h5"
-    simulate(RunConfig(str(SDF), str(out), Oscillators(net), units="mm-g", allow_outside_paths=True,
+    simulate(RunConfig(str(SDF), str(out), Oscillators(net), engine=engine, units="mm-g", allow_outside_paths=True,
                        scene=Scene("treadmill"), duration=0.3, progress=False))
     log = read_log(out)
-    assert log.attrs["controller"]["kind"] == "oscillators"
+    assert log.attrs["controller"]["kind"] == "oscillators" and log.attrs["engine"] == engine
     phase = log.data["controller/phase"]
     names = log.attrs["controller"]["oscillators"]
     lf, rf, rm = (phase[-1, names.index(n)] for n in ("LF", "RF", "RM"))
