@@ -18,7 +18,8 @@ from scan2sim.errors import UserError
 from . import jobs
 from .validate import sim_python
 
-NEEDS = {"auto_rig": ("scipy", "trimesh", "yaml"), "mesh_scan": ("scipy", "skimage", "tifffile", "trimesh")}
+NEEDS = {"auto_rig": ("scipy", "rtree", "trimesh", "yaml"),
+         "mesh_scan": ("scipy", "skimage", "tifffile", "trimesh", "fast_simplification", "pymeshfix")}
 
 
 def setup_hint(what: str) -> str:

@@ -471,7 +471,7 @@ def draw_all_panels():
 
 def test_every_panel_draws_for_empty_partial_and_complete_rigs(empty, tmp_path, sample):
     empty_logs = draw_all_panels()
-    assert set(empty_logs) == {"Import", "Rig", "Physics", "Check", "Export"}
+    assert set(empty_logs) == {"Import", "Rig", "Physics", "Check", "Export", "Simulate"}
     assert ("label", "Select a rig (armature) or a mesh to rig") in empty_logs["Rig"]
     box_mesh("Part", (0.01, 0.01, 0.01), (0.0, 0.0, 0.0))
     bpy.ops.scan2sim.add_link(mesh="Part", rig="partial")
@@ -491,3 +491,86 @@ def test_every_panel_draws_for_empty_partial_and_complete_rigs(empty, tmp_path, 
     complete = draw_all_panels()
     assert ("prop", "lower") in complete["Rig"] and ("list", "SCAN2SIM_UL_dofs") in complete["Rig"]
     assert ("list", "SCAN2SIM_UL_lint") in complete["Check"]
+    assert ("operator", "scan2sim.simulate") in complete["Simulate"]
+
+
+REAL_LAYOUT_SCRIPT = r"""
+import json, os, sys, traceback, types
+import bpy
+from scan2sim.blender_addon import addon
+from scan2sim.blender_addon.panels import CLASSES
+addon.register("scan2sim_test")
+state, model = sys.argv[1], sys.argv[2]
+C = bpy.context
+if state == "partial":
+    bpy.ops.mesh.primitive_cube_add(size=0.01)
+    bpy.ops.scan2sim.add_link(mesh=C.object.name, rig="partial")
+    arm = bpy.data.objects["partial"]
+    C.view_layer.objects.active = arm
+    arm.data.bones.active = None
+elif state == "complete":
+    bpy.ops.scan2sim.import_model(filepath=model)
+    arm = C.object
+    arm.data.bones.active = arm.data.bones["LFCoxa"]
+    bpy.ops.scan2sim.check()
+    s = C.scene.scan2sim
+    s.sim_status, s.sim_progress, s.log_path = "running", 0.4, "/tmp/run.h5"
+results = {"items": 0}
+
+
+def counting(draw_item):
+    # Blender passes a Python callback as many arguments as its signature names.
+    def counted(self, context, layout, data, item, icon, active_data, active_propname, index=0):
+        results["items"] += 1
+        return draw_item(self, context, layout, data, item, icon, active_data, active_propname, index)
+    return counted
+
+
+for ul in (bpy.types.SCAN2SIM_UL_dofs, bpy.types.SCAN2SIM_UL_lint):
+    ul.draw_item = counting(ul.draw_item)
+
+
+def draw(menu, context):
+    # A popup menu's layout is a real UILayout, even in background mode, but showing the
+    # popup afterwards crashes a windowless Blender: report and leave from inside draw.
+    for cls in CLASSES:
+        if issubclass(cls, bpy.types.Panel):
+            try:
+                cls.draw(types.SimpleNamespace(layout=menu.layout.column()), context)
+                results[cls.bl_label] = "ok"
+            except Exception:
+                results[cls.bl_label] = traceback.format_exc()
+    print("RESULT " + json.dumps(results), flush=True)
+    sys.stderr.flush()
+    os._exit(0)
+
+
+# The panels' home, the 3D view's sidebar region: a UI list needs a region to draw in.
+win = C.window_manager.windows[0]
+area = next(a for a in win.screen.areas if a.type == "VIEW_3D")
+with C.temp_override(window=win, area=area, region=next(r for r in area.regions if r.type == "UI")):
+    C.window_manager.popup_menu(draw, title="scan2sim")
+print("the popup did not draw", flush=True)
+os._exit(3)
+"""
+
+
+@pytest.mark.parametrize("state", ["empty", "partial", "complete"])
+def test_every_panel_draws_into_blenders_own_layout(tmp_path, sample, state):
+    """Blender's real UILayout (from a popup menu) runs every panel's draw: operator property
+    assignments, enum values, icon names and keyword arguments are checked by Blender itself,
+    and a property or operator it cannot find is reported in its output (which must stay clean)."""
+    write_model_json(sample, tmp_path / "in")
+    r = subprocess.run([sys.executable, "-c", REAL_LAYOUT_SCRIPT, state, str(tmp_path / "in" / "model.json")],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0 and "RESULT " in r.stdout, f"{r.returncode}\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}"
+    results = json.loads(r.stdout.rsplit("RESULT ", 1)[1])
+    items = results.pop("items")
+    assert set(results) == {"Import", "Rig", "Physics", "Check", "Export", "Simulate"}
+    assert all(v == "ok" for v in results.values()), results
+    # The complete rig's DoF list (LFCoxa: 3 DoFs) and the check list's line draw through Blender's UIList.
+    assert (items >= 4) if state == "complete" else (items == 0), items
+    # Blender's layout does not raise for a name it cannot find: it prints (to stdout) and draws a stub.
+    said = r.stdout + r.stderr
+    for complaint in ("property not found", "unknown operator", "Traceback", "Error:"):
+        assert complaint not in said, said[-3000:]

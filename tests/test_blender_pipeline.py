@@ -144,10 +144,7 @@ def test_auto_rig_from_the_sample_spec_matches_scan2sim_build(empty, tmp_path, s
         assert type(got.link(lk.name).collisions[0].geometry).__name__ == "Capsule"
 
 
-def test_auto_rig_from_the_layout_finds_the_sample_tree_in_blenders_python(empty, tmp_path, synthetic,
-                                                                           monkeypatch):
-    pytest.importorskip("scipy")
-    monkeypatch.delenv("SCAN2SIM_SIM_PYTHON", raising=False)
+def test_auto_rig_from_the_layout_finds_the_sample_tree(empty, tmp_path, synthetic, pipeline_python):
     spec = yaml.safe_load(synthetic["rig"].read_text())
     obs = import_parts(synthetic["parts"])
     assert bpy.ops.scan2sim.auto_rig(spec="", dofs="BALL", model_name="guessed") == {"FINISHED"}
@@ -163,7 +160,21 @@ def test_auto_rig_from_the_layout_finds_the_sample_tree_in_blenders_python(empty
     got = read_model(tmp_path / "guess")
     want_c, got_c = joint_centres(synthetic["model"]), joint_centres(got)
     for name, c in want_c.items():
+        if spec["parts"][name].get("centre") is not None:
+            continue  # the spec places these by hand; a guessed rig finds them where the parts touch
         assert np.linalg.norm(got_c[name] - c) <= 1e-6 * synthetic["model"].extent(), name
+
+
+def test_without_a_scan2sim_python_auto_rig_says_how_to_set_one_up(empty, synthetic, monkeypatch):
+    from scan2sim.blender_addon.external import NEEDS
+    if all(__import__("importlib").util.find_spec(m) for m in NEEDS["auto_rig"]):
+        pytest.skip("this Python has the mesh pipeline's packages: auto-rig runs in-process")
+    monkeypatch.delenv("SCAN2SIM_SIM_PYTHON", raising=False)
+    import_parts(synthetic["parts"])
+    n = len(bpy.data.objects)
+    with pytest.raises(RuntimeError, match="set it as 'scan2sim Python' in the add-on's preferences"):
+        bpy.ops.scan2sim.auto_rig(spec=str(synthetic["rig"]))
+    assert len(bpy.data.objects) == n and not any(o.parent for o in bpy.data.objects)
 
 
 def test_auto_rig_errors_are_one_sentence_and_leave_the_scene_alone(empty, tmp_path, synthetic, pipeline_python):
@@ -224,10 +235,12 @@ def test_simulate_writes_a_log_and_replays_it_on_the_rig(empty, tmp_path, sample
     assert list(keyed_frames(arm, "LFTibia", "rotation_quaternion")) == [1.0, 2.0]
     assert bpy.data.collections.get(f"{arm.name} replay") is not None
     # Reloading at another rate replaces the keys and the replay's objects.
-    n_objects = len(bpy.data.objects)
     assert bpy.ops.scan2sim.load_log(filepath=s.log_path, fps=200.0) == {"FINISHED"}
     assert list(keyed_frames(arm, root)) == list(np.arange(1.0, 12.0))
-    assert scene.frame_end == 11 and len(bpy.data.objects) == n_objects
+    assert scene.frame_end == 11
+    rig = {arm, *arm.children_recursive}
+    replayed = set(bpy.data.collections[f"{arm.name} replay"].all_objects)
+    assert set(bpy.data.objects) == rig | replayed, "a reload left objects of the previous replay behind"
     # Frame 3 at 200 fps shows t = 10 ms: the root link where the log has it then.
     import h5py
     from scan2sim.blender_addon.frames import matrix_np
