@@ -1,15 +1,20 @@
 """Mesh pipeline benchmark at the published scale (a 362 x 1048 x 1638 uint8
 synthetic fly, 621 M voxels) or smaller with --scale (per axis). Each step is
 timed against its one-call baseline in the same process, with peak memory
-(resident set of this process and its workers, sampled).
+(proportional set size of this process and its workers, sampled every 0.1 s, so
+pages forked workers share are counted once; needs psutil: `pip install psutil`,
+which the `sim` extra brings through dask's distributed).
 
     python bench/bench_mesh.py --scale 0.5
 
 Steps: read TIFF slices; binarize (ours: threshold + per-slice and 3-D hole
 filling with fill_voids + component removal with cc3d; baseline: scipy's
 binary_fill_holes + label); marching cubes (ours: z slabs in 2 processes,
-stitched; baseline: one skimage call on the whole volume); decimation to 1 %
-(fast-simplification) and repair (pymeshfix)."""
+stitched; baseline: one skimage call on the whole volume), and VTK flying edges
+(one multi-threaded call, on the float field and on the uint8 mask) compared with
+it (vertex set, face count, volume, Hausdorff); clean; decimation to 1 %
+(fast-simplification) and repair (pymeshfix). The total is our chain from the
+TIFF folder to the repaired 1 % mesh."""
 
 from __future__ import annotations
 
@@ -22,7 +27,11 @@ import time
 from pathlib import Path
 
 import numpy as np
-import psutil
+
+try:
+    import psutil
+except ImportError:
+    sys.exit("bench_mesh needs psutil for peak memory: pip install psutil")
 
 from scan2sim.mesh_pipeline import synthetic
 
@@ -30,7 +39,7 @@ FULL = (362, 1048, 1638)
 
 
 class Peak:
-    """Peak resident memory of this process and its children while the block runs."""
+    """Peak memory (PSS) of this process and its children while the block runs."""
 
     def __enter__(self):
         self.proc = psutil.Process()
@@ -43,16 +52,16 @@ class Peak:
         return self
 
     def _rss(self) -> int:
-        total = self.proc.memory_info().rss
-        for c in self.proc.children(recursive=True):
+        total = 0
+        for p in [self.proc, *self.proc.children(recursive=True)]:
             try:
-                total += c.memory_info().rss
-            except psutil.NoSuchProcess:
+                total += p.memory_full_info().pss
+            except (psutil.NoSuchProcess, psutil.AccessDenied):
                 pass
         return total
 
     def _run(self):
-        while not self._stop.wait(0.05):
+        while not self._stop.wait(0.1):
             self.peak = max(self.peak, self._rss())
 
     def __exit__(self, *exc):
@@ -101,10 +110,37 @@ def _bounds(s):
     return (np.minimum(s.a, s.b) - s.radius - 2e-5, np.maximum(s.a, s.b) + s.radius + 2e-5)
 
 
-def report(name, ours, base=None):
-    line = f"{name:<34} {ours.seconds:8.2f} s  peak {ours.gb:6.2f} GB"
+def report(name, ours, base=None, total=None):
+    line = f"{name:<40} {ours.seconds:8.2f} s  peak {ours.gb:6.2f} GB"
     if base is not None:
-        line += f"   baseline {base.seconds:8.2f} s  peak {base.gb:6.2f} GB   speed-up x{base.seconds / ours.seconds:.2f}"
+        line += (f"   baseline {base.seconds:8.2f} s  peak {base.gb:6.2f} GB   "
+                 f"time ratio x{base.seconds / ours.seconds:.2f}  memory ratio x{base.gb / ours.gb:.2f}")
+    print(line, flush=True)
+    if total is not None:
+        total.append(ours)
+
+
+def compare_surfaces(name, v1, f1, v2, f2, spacing) -> None:
+    """Vertex set, faces, volume and Hausdorff of a surface against the one-call Lewiner one."""
+    from scipy.spatial import cKDTree
+
+    from scan2sim.mesh_pipeline.decimate import surface_error
+    from scan2sim.mesh_pipeline.surface import to_trimesh
+    u1 = np.unique(np.round(v1, 4), axis=0)
+    d, idx = cKDTree(u1).query(v2, workers=-1)
+    u2 = np.unique(idx)
+    same = d.max() < 1e-4 and len(u2) == len(u1) and len(np.unique(np.round(v2, 4), axis=0)) == len(u2)
+    _, id1 = cKDTree(u1).query(v1, workers=-1)
+    keys = np.concatenate([np.unique(np.sort(id1[f1], 1), axis=0), np.unique(np.sort(idx[f2], 1), axis=0)])
+    _, counts = np.unique(keys, axis=0, return_counts=True)
+    a, b = to_trimesh(v1, f1, spacing), to_trimesh(v2, f2, spacing)
+    line = (f"  {name}: welded vertices {len(u2)} vs {len(u1)} (max offset {d.max():.2g} voxel, same set: {same}), "
+            f"faces {len(f2)} vs {len(f1)}, {int((counts == 1).sum())} faces in one only, "
+            f"volume ratio {b.volume / a.volume:.6f}")
+    if len(f1) < 2_000_000:
+        # trimesh's closest point needs minutes and gigabytes on the full-scale surface.
+        err = surface_error(a, b, samples=20000)
+        line += f", Hausdorff {err.hausdorff / min(spacing):.3f} voxel, mean {err.mean / min(spacing):.4f} voxel"
     print(line, flush=True)
 
 
@@ -113,6 +149,7 @@ def main(argv=None) -> int:
     ap.add_argument("--scale", type=float, default=1.0, help="per-axis scale of the 362x1048x1638 volume")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--no-baseline", action="store_true", help="skip the one-call baselines")
+    ap.add_argument("--no-vtk", action="store_true", help="skip VTK flying edges")
     args = ap.parse_args(argv)
     import tifffile
     from scipy import ndimage
@@ -120,28 +157,31 @@ def main(argv=None) -> int:
 
     from scan2sim.mesh_pipeline.binarize import BinarizeOptions, binarize
     from scan2sim.mesh_pipeline.clean import keep_components
-    from scan2sim.mesh_pipeline.decimate import decimate
+    from scan2sim.mesh_pipeline.decimate import decimate, surface_error
     from scan2sim.mesh_pipeline.repair import repair
     from scan2sim.mesh_pipeline.surface import marching_cubes_chunked, to_trimesh
     from scan2sim.mesh_pipeline.volume import read_volume
+    if not args.no_vtk:
+        import vtkmodules.vtkFiltersCore  # noqa: F401  (imported before timing: it takes ~0.5 s)
 
     shape = tuple(max(8, int(round(n * args.scale))) for n in FULL)
-    print(f"volume {shape} = {np.prod(shape) / 1e6:.0f} M voxels, {args.workers} workers, "
-          f"{psutil.cpu_count()} CPUs", flush=True)
+    size_gb = np.prod(shape) / 1e9
+    print(f"volume {shape} = {np.prod(shape) / 1e6:.0f} M voxels ({size_gb:.2f} GB as uint8), "
+          f"{args.workers} workers, {psutil.cpu_count()} CPUs", flush=True)
     data, spacing = fly_volume(shape)
     tmp = Path(tempfile.mkdtemp(prefix="bench_mesh_"))
+    total: list = []
     try:
         for z, img in enumerate(data):
             tifffile.imwrite(tmp / f"s{z:04d}.tif", img)
         del data
         with Peak() as p:
-            vol = read_volume(tmp, spacing=spacing)
-        report(f"read {shape[0]} TIFF slices", p)
+            vol = read_volume(tmp, spacing=spacing, progress=False)
+        report(f"read {shape[0]} TIFF slices", p, total=total)
         data = vol.data
         opts = BinarizeOptions(threshold=115, min_component=1000)
         with Peak() as ours:
             mask = binarize(data, opts)
-            mask = keep_mask = mask
         base = None
         if not args.no_baseline:
             with Peak() as base:
@@ -152,30 +192,55 @@ def main(argv=None) -> int:
                 sizes[0] = 0
                 m = lab == int(np.argmax(sizes))
                 del lab
-            print(f"  masks agree on {np.mean(m == keep_mask) * 100:.4f} % of voxels")
+            print(f"  masks agree on {np.mean(m == mask) * 100:.4f} % of voxels")
             del m
-        report("binarize (fill_voids + cc3d)", ours, base)
-        field = np.where(mask, np.float32(0.5), np.float32(-0.5))
-        del mask
+        report("binarize (fill_voids + cc3d)", ours, base, total)
+        del data, vol
         with Peak() as ours:
+            field = np.where(mask, np.float32(0.5), np.float32(-0.5))
             v, f = marching_cubes_chunked(field, 0.0, slabs=2 * args.workers, workers=args.workers, progress=False)
         base = None
         if not args.no_baseline:
             with Peak() as base:
                 v1, f1, _, _ = marching_cubes(field, 0.0, method="lewiner")
             assert len(f1) == len(f) and len(v1) == len(v), "chunked surface differs from the one-call surface"
+        report(f"marching cubes, {2 * args.workers} slabs, {args.workers} processes", ours, base, total)
+        if not args.no_vtk:
+            with Peak() as p:
+                vv, fv = marching_cubes_chunked(field, 0.0, workers=args.workers, progress=False, backend="vtk")
+            report(f"VTK flying edges, float field, {args.workers} threads", p, base)
+            if not args.no_baseline:
+                compare_surfaces("VTK vs Lewiner", v1, f1, vv, fv, spacing)
+            del vv, fv
+            del field
+            with Peak() as p:
+                vv, fv = marching_cubes_chunked(mask, 0.5, workers=args.workers, progress=False, backend="vtk")
+            report(f"VTK flying edges, uint8 mask, {args.workers} threads", p, base)
+            print(f"  same faces as on the float field: {len(fv)}", flush=True)
+            del vv, fv
+        else:
+            del field
+        if not args.no_baseline:
             del v1, f1
-        report(f"marching cubes, {args.workers} processes", ours, base)
-        del field
+        del mask
         with Peak() as p:
             mesh = keep_components(to_trimesh(v, f, spacing), keep=1)
-        report(f"clean ({len(f) / 1e6:.2f} M faces)", p)
+        report(f"clean ({len(f) / 1e6:.2f} M faces -> {len(mesh.faces) / 1e6:.2f} M)", p, total=total)
+        del v, f
         with Peak() as p:
             small = decimate(mesh, ratio=0.01)
-        report(f"decimate to 1 % ({len(small.faces)} faces)", p)
+        report(f"decimate to 1 % ({len(small.faces)} faces)", p, total=total)
+        if len(mesh.faces) < 2_000_000:
+            err = surface_error(mesh, small, samples=20000)
+            print(f"  decimation error: Hausdorff {err.hausdorff / min(spacing):.2f} voxel, "
+                  f"mean {err.mean / min(spacing):.3f} voxel", flush=True)
         with Peak() as p:
             fixed = repair(small, "body")
-        report(f"repair (watertight {fixed.is_watertight})", p)
+        report(f"repair (watertight {fixed.is_watertight})", p, total=total)
+        seconds = sum(t.seconds for t in total)
+        peak = max(t.gb for t in total)
+        print(f"total, TIFF folder -> repaired 1 % mesh: {seconds:.1f} s, peak {peak:.2f} GB "
+              f"= {peak / size_gb:.2f} x the volume (targets: 45 s, 3 x)", flush=True)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return 0

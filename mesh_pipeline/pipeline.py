@@ -188,7 +188,7 @@ def mesh_volume(input_path: str | Path, out: str | Path, opts: MeshOptions = Mes
     out = Path(out)
     if out.exists() and not force:
         raise UserError(f"{out} already exists; remove it or pass --force to replace it")
-    vol = read_volume(input_path, roi, spacing=spacing, kind=kind)
+    vol = read_volume(input_path, roi, spacing=spacing, kind=kind, progress=progress)
     meshes, ids, t = surfaces_from_volume(vol, opts, roi, progress)
     done = finish_parts(meshes, opts, progress)
     summary = Summary(str(input_path), list(vol.spacing), list(vol.data.shape), opts.density, t)

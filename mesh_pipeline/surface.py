@@ -1,5 +1,9 @@
 """Marching cubes (Lewiner, scikit-image) over overlapping z slabs in parallel
 processes, stitched exactly; per-label surfaces sharing their boundaries.
+`backend="vtk"` uses VTK's flying edges instead (multi-threaded, one call):
+the same vertices, a different triangulation where a cube is ambiguous (see
+docs/mesh-pipeline.md); its x, y, z output is turned into the z, y, x order
+and winding that scikit-image gives.
 
 Slabs share one voxel plane. Every cube belongs to exactly one slab, so faces are
 never duplicated; vertices on a shared plane are computed by both slabs from the
@@ -26,10 +30,59 @@ def _pool(workers: int) -> ProcessPoolExecutor:
     return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("fork"))
 
 
-def _mc(block: np.ndarray, level: float) -> tuple[np.ndarray, np.ndarray]:
-    from skimage.measure import marching_cubes
-    if not (block.min() < level < block.max()):
+BACKENDS = ("lewiner", "vtk")
+
+
+def _check_backend(backend: str) -> None:
+    if backend not in BACKENDS:
+        raise UserError(f"marching cubes backend {backend!r} is unknown; use one of {', '.join(BACKENDS)}")
+    if backend == "vtk":
+        try:
+            import vtkmodules.vtkFiltersCore  # noqa: F401
+        except ImportError:
+            raise UserError("the vtk marching cubes backend needs VTK: pip install vtk") from None
+
+
+def _vtk_mc(block: np.ndarray, level: float, threads: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    from vtkmodules.util import numpy_support
+    from vtkmodules.vtkCommonCore import vtkSMPTools
+    from vtkmodules.vtkCommonDataModel import vtkImageData
+    from vtkmodules.vtkFiltersCore import vtkFlyingEdges3D
+    smp = vtkSMPTools()
+    smp.SetBackend("STDThread")
+    smp.Initialize(max(1, threads))
+    # Flying edges reads integer voxels as they are: a uint8 mask needs no float copy.
+    if block.dtype == bool:
+        block = block.view(np.uint8)
+    if block.dtype not in (np.uint8, np.int16, np.uint16, np.float32, np.float64):
+        block = block.astype(np.float32)
+    block = np.ascontiguousarray(block)
+    image = vtkImageData()
+    image.SetDimensions(block.shape[2], block.shape[1], block.shape[0])
+    image.GetPointData().SetScalars(numpy_support.numpy_to_vtk(block.ravel(), deep=False))
+    fe = vtkFlyingEdges3D()
+    fe.SetInputData(image)
+    fe.SetValue(0, level)
+    fe.ComputeNormalsOff()
+    fe.ComputeGradientsOff()
+    fe.ComputeScalarsOff()
+    fe.Update()
+    out = fe.GetOutput()
+    if out.GetNumberOfPoints() == 0:
         return np.empty((0, 3)), np.empty((0, 3), dtype=np.int64)
+    xyz = numpy_support.vtk_to_numpy(out.GetPoints().GetData())
+    faces = numpy_support.vtk_to_numpy(out.GetPolys().GetConnectivityArray()).reshape(-1, 3)
+    # Reading x, y, z as z, y, x mirrors the surface; keeping VTK's winding then
+    # gives the same (inward) orientation as scikit-image's z, y, x output.
+    return xyz[:, ::-1].astype(np.float64), faces.astype(np.int64)
+
+
+def _mc(block: np.ndarray, level: float, backend: str = "lewiner", threads: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    from skimage.measure import marching_cubes
+    if block.size == 0 or not (block.min() < level < block.max()):
+        return np.empty((0, 3)), np.empty((0, 3), dtype=np.int64)
+    if backend == "vtk":
+        return _vtk_mc(block, level, threads)
     verts, faces, _, _ = marching_cubes(block, level=level, method="lewiner")
     return verts.astype(np.float64), faces.astype(np.int64)
 
@@ -37,7 +90,7 @@ def _mc(block: np.ndarray, level: float) -> tuple[np.ndarray, np.ndarray]:
 def _slab_job(z0: int, z1: int):
     field, level = _SHARED["field"], _SHARED["level"]
     block = np.asarray(field[z0:z1 + 1], dtype=np.float32)
-    verts, faces = _mc(block, level)
+    verts, faces = _mc(block, level, _SHARED.get("backend", "lewiner"))
     verts[:, 0] += z0
     return verts, faces
 
@@ -70,10 +123,17 @@ def weld(parts: list[tuple[np.ndarray, np.ndarray]], planes: list[int]) -> tuple
 
 
 def marching_cubes_chunked(field: np.ndarray, level: float, slabs: int = 2, workers: int = 2,
-                           progress: bool = True) -> tuple[np.ndarray, np.ndarray]:
-    """Vertices (z, y, x in voxel units, float64) and faces, as skimage's Lewiner gives."""
+                           progress: bool = True, backend: str = "lewiner") -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (z, y, x in voxel units, float64) and faces, as skimage's Lewiner gives.
+    The vtk backend ignores `slabs`: one call on `workers` threads, no copy of the field."""
+    _check_backend(backend)
+    if backend == "vtk":
+        with tqdm(total=1, desc="marching cubes (vtk)", unit="call", file=sys.stderr, disable=not progress) as bar:
+            out = _mc(field, level, "vtk", workers)
+            bar.update()
+        return out
     bounds = slab_bounds(field.shape[0], slabs)
-    _SHARED.update(field=field, level=level)
+    _SHARED.update(field=field, level=level, backend=backend)
     try:
         if workers <= 1 or len(bounds) == 1:
             parts = [_slab_job(a, b) for a, b in tqdm(bounds, desc="marching cubes", unit="slab",
@@ -133,30 +193,36 @@ def nearest_labels(labels: np.ndarray, mask: np.ndarray, reach: int = 3) -> np.n
 
 def _part_job(k: int, box: tuple[slice, slice, slice]):
     field, lab = _SHARED["field"], _SHARED["labels"]
-    f = field[box]
-    inside_other = (lab[box] != k) & (f > 0)
-    # Mirroring the field in a neighbour part puts the shared face exactly halfway,
-    # seen the same from both sides (t_k + t_j = 1), so adjacent parts meet without gap or overlap.
-    fk = np.where(inside_other, -f, f)
+    if field is None:
+        fk = np.where(lab[box] == k, np.float32(0.5), np.float32(-0.5))
+    else:
+        f = field[box]
+        inside_other = (lab[box] != k) & (f > 0)
+        # Mirroring the field in a neighbour part puts the shared face exactly halfway,
+        # seen the same from both sides (t_k + t_j = 1), so adjacent parts meet without gap or overlap.
+        fk = np.where(inside_other, -f, f)
     fk = np.pad(fk, 1, constant_values=-1.0)
-    verts, faces = _mc(fk, 0.0)
+    verts, faces = _mc(fk, 0.0, _SHARED.get("backend", "lewiner"))
     verts += np.array([s.start for s in box], float) - 1.0
     return k, verts, faces
 
 
-def part_surfaces(field: np.ndarray, labels: np.ndarray, names: dict[int, str], spacing,
-                  workers: int = 2, progress: bool = True) -> dict[str, trimesh.Trimesh]:
-    """One surface per label id in `names` (level 0 of `field`, split where labels meet)."""
+def part_surfaces(field: np.ndarray | None, labels: np.ndarray, names: dict[int, str], spacing,
+                  workers: int = 2, progress: bool = True, backend: str = "lewiner") -> dict[str, trimesh.Trimesh]:
+    """One surface per label id in `names` (level 0 of `field`, split where labels meet).
+    With `field` None the labels alone decide (the surface of `mask_field(labels > 0)`),
+    and no volume-sized float copy is made."""
     from scipy import ndimage
-    present = ndimage.find_objects(np.where(field > 0, labels, 0).astype(np.int32))
+    present = ndimage.find_objects(labels if field is None else np.where(field > 0, labels, 0).astype(np.int32))
     jobs = []
     for k, name in sorted(names.items()):
         if k <= 0 or k > len(present) or present[k - 1] is None:
             raise UserError(f"part {name!r} (label {k}) has no voxel in the body; "
                             "remove it from the names table or check the threshold")
-        box = tuple(slice(max(0, s.start - 2), min(n, s.stop + 2)) for s, n in zip(present[k - 1], field.shape))
+        box = tuple(slice(max(0, s.start - 2), min(n, s.stop + 2)) for s, n in zip(present[k - 1], labels.shape))
         jobs.append((k, box))
-    _SHARED.update(field=field, labels=labels)
+    _check_backend(backend)
+    _SHARED.update(field=field, labels=labels, backend=backend)
     out: dict[str, trimesh.Trimesh] = {}
     try:
         bar = tqdm(total=len(jobs), desc="part surfaces", unit="part", file=sys.stderr, disable=not progress)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import csv
 import json
 import re
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -96,7 +97,7 @@ def _tiff_spacing(tif) -> Spacing | None:
         return None
 
 
-def _read_slice_folder(folder: Path, roi: ROI) -> Volume:
+def _read_slice_folder(folder: Path, roi: ROI, progress: bool = True) -> Volume:
     import tifffile
     files = sorted((p for p in folder.iterdir() if p.suffix.lower() in TIFF_SUFFIXES), key=_natural_key)
     if not files:
@@ -106,8 +107,8 @@ def _read_slice_folder(folder: Path, roi: ROI) -> Volume:
         raise UserError(f"{folder}: --slices {roi.z[0]}:{roi.z[1]} selects none of its {len(files)} slices")
     out = None
     spacing = None
-    for k, path in enumerate(tqdm(chosen, desc="read slices", unit="slice", file=__import__("sys").stderr,
-                                  disable=len(chosen) < 50)):
+    for k, path in enumerate(tqdm(chosen, desc="read slices", unit="slice", file=sys.stderr,
+                                  disable=not progress or len(chosen) < 50)):
         try:
             with tifffile.TiffFile(path) as tif:
                 img = tif.asarray()
@@ -218,11 +219,12 @@ def _read_nifti(path: Path, roi: ROI) -> Volume:
     return Volume(data[roi.slices], tuple(float(v) * f for v in zooms[::-1]), str(path))
 
 
-def _read_dicom(folder: Path, roi: ROI) -> Volume:
+def _read_dicom(folder: Path, roi: ROI, progress: bool = True) -> Volume:
     import pydicom
     files = sorted(p for p in folder.iterdir() if p.is_file() and not p.name.startswith("."))
     slices = []
-    for p in tqdm(files, desc="read DICOM", unit="file", file=__import__("sys").stderr, disable=len(files) < 50):
+    for p in tqdm(files, desc="read DICOM", unit="file", file=sys.stderr,
+                  disable=not progress or len(files) < 50):
         try:
             ds = pydicom.dcmread(str(p))
             pixels = ds.pixel_array
@@ -270,18 +272,19 @@ def _is_dicom_folder(folder: Path) -> bool:
 
 
 def read_volume(path: str | Path, roi: ROI = ROI(), spacing: Spacing | None = None,
-                kind: str | None = None, names: dict[int, str] | None = None) -> Volume:
+                kind: str | None = None, names: dict[int, str] | None = None, progress: bool = True) -> Volume:
     """Read a scan or label volume. A given `spacing` overrides the file's; a volume
-    without one is an error (meshes must be in metres)."""
+    without one is an error (meshes must be in metres). `progress` False hides the
+    bar that slice folders and DICOM series show."""
     path = Path(path)
     if not path.exists():
         raise UserError(f"{path} does not exist; give a slice folder or a .tif/.npy/.npz/.nrrd/.nii/DICOM input")
     name = path.name.lower()
     if path.is_dir():
         if any(p.suffix.lower() in TIFF_SUFFIXES for p in path.iterdir()):
-            vol = _read_slice_folder(path, roi)
+            vol = _read_slice_folder(path, roi, progress)
         elif _is_dicom_folder(path):
-            vol = _read_dicom(path, roi)
+            vol = _read_dicom(path, roi, progress)
         else:
             raise UserError(f"{path}: no TIFF slices or DICOM files in this folder")
     elif name.endswith(TIFF_SUFFIXES):
@@ -293,7 +296,7 @@ def read_volume(path: str | Path, roi: ROI = ROI(), spacing: Spacing | None = No
     elif name.endswith((".nii", ".nii.gz")):
         vol = _read_nifti(path, roi)
     elif name.endswith(".dcm"):
-        vol = _read_dicom(path.parent, roi)
+        vol = _read_dicom(path.parent, roi, progress)
     else:
         raise UserError(f"{path}: unknown volume format; use a TIFF slice folder, .tif, .npy, .npz, .nrrd, .nii or DICOM")
     if vol.data.size == 0:
