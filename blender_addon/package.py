@@ -24,8 +24,10 @@ FOLDER = "scan2sim_addon"
 
 DEPENDENCIES = ["lxml==6.2.1", "trimesh==5.2.4", "jsonschema==4.26.0", "jsonschema-specifications==2025.9.1",
                 "referencing==0.37.0", "rpds-py==2026.9.1", "attrs==26.1.0", "typing-extensions==4.16.0",
-                "pyyaml==6.0.3", "tqdm==4.70.1"]
-"""Versions tested with bpy 4.2 and 5.0 (Python 3.11, numpy 1.26)."""
+                "pyyaml==6.0.3", "tqdm==4.70.1", "h5py==3.16.0"]
+"""Versions tested with bpy 4.2 and 5.0 (Python 3.11, numpy 1.26). h5py (about 4 MB a platform) reads run
+logs for "Load log". scipy and scikit-image (the mesh pipeline's, about 35 + 14 MB a platform) are not
+bundled: auto-rig and scan import run in the configured scan2sim Python instead (external.py)."""
 
 PLATFORMS = {
     "linux-x64": ["manylinux_2_28_x86_64", "manylinux_2_17_x86_64", "manylinux2014_x86_64"],

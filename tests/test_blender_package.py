@@ -34,11 +34,12 @@ def test_zip_holds_manifest_entry_point_and_wheels_for_every_platform(addon_zip)
     assert "scan2sim_addon/blender_manifest.toml" in names and "scan2sim_addon/__init__.py" in names
     wheels = [n.rsplit("/", 1)[1] for n in names if n.endswith(".whl")]
     assert not any(w.startswith("numpy") for w in wheels), "Blender ships numpy"
-    for dist in ("scan2sim", "lxml", "trimesh", "jsonschema", "pyyaml", "rpds_py"):
+    for dist in ("scan2sim", "lxml", "trimesh", "jsonschema", "pyyaml", "rpds_py", "h5py"):
         assert any(w.lower().startswith(dist + "-") for w in wheels), dist
     for tags in (("win_amd64",), ("macosx_11_0_arm64", "universal2"), ("macosx_10_9_x86_64", "universal2"),
                  ("manylinux_2_28_x86_64",)):
         assert any(t in w for t in tags for w in wheels if w.startswith("lxml")), tags
+        assert any(t in w for t in tags for w in wheels if w.startswith("h5py")), tags
     text = manifest_text(addon_zip)
     assert 'blender_version_min = "4.2.0"' in text and 'schema_version = "1.0.0"' in text
     for w in wheels:
@@ -81,11 +82,16 @@ else:
     module = "scan2sim_addon"
 import scan2sim
 assert scan2sim.__file__.startswith(sys.argv[4]), scan2sim.__file__
+import os  # h5py is bundled for "Load log" (this venv has its own too, which may come first on sys.path)
+assert any(d.endswith(os.path.join("h5py", "_hl")) and "files.py" in f for d, _, f in os.walk(sys.argv[4])), \
+    "the h5py wheel was not installed"
 assert module in bpy.context.preferences.addons, [a.module for a in bpy.context.preferences.addons]
-for name in ("SCAN2SIM_PT_import", "SCAN2SIM_PT_rig", "SCAN2SIM_PT_physics", "SCAN2SIM_PT_check", "SCAN2SIM_PT_export"):
+for name in ("SCAN2SIM_PT_import", "SCAN2SIM_PT_rig", "SCAN2SIM_PT_physics", "SCAN2SIM_PT_check", "SCAN2SIM_PT_export",
+             "SCAN2SIM_PT_simulate"):
     cls = getattr(bpy.types, name)
     assert cls.bl_category == "scan2sim" and cls.bl_region_type == "UI", name
-for op in ("import_model", "export_model", "check", "add_dof", "mirror", "set_masses", "show_inertia"):
+for op in ("import_model", "export_model", "check", "add_dof", "mirror", "set_masses", "show_inertia", "auto_rig",
+           "import_scan", "load_log", "simulate"):
     assert hasattr(bpy.ops.scan2sim, op) and getattr(bpy.ops.scan2sim, op).get_rna_type(), op
 for ob in list(bpy.data.objects):
     bpy.data.objects.remove(ob)
