@@ -18,7 +18,9 @@ def _simulate_args(p: argparse.ArgumentParser):
     p.add_argument("--allow-outside-paths", action="store_true", help="allow mesh paths outside the model folder")
     c = p.add_mutually_exclusive_group()
     c.add_argument("--replay", metavar="TABLE", help="joint-angle table (CSV or HDF5, columns named by DoF)")
-    c.add_argument("--oscillators", metavar="NETWORK.yaml", help="coupled phase oscillators driving Ekeberg muscles")
+    c.add_argument("--oscillators", metavar="NETWORK.yaml|tripod",
+                   help="coupled phase oscillators driving Ekeberg muscles: a network YAML, or 'tripod' (a tripod "
+                        "gait built from the model's legs)")
     c.add_argument("--controller", metavar="FILE.py[:NAME]|MODULE:NAME", help="a step(time, observation) callable")
     p.add_argument("--kp", type=float, default=0.4, help="replay position gain (PyBullet units; default 0.4)")
     p.add_argument("--kd", type=float, default=0.9, help="replay velocity gain (PyBullet units; default 0.9)")

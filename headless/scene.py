@@ -84,6 +84,9 @@ class Physics:
     """MuJoCo contact solref time constant in s (None: 2 timesteps for geoms the file leaves
     at MuJoCo's default 0.02 s, which is far too soft for a mm-sized body)."""
     gravity: float = 9.81
+    armature: float | None = None
+    """MuJoCo: armature (kg m²) added to the body's hinges that have none, for the
+    constraint solver's sake (None: 5e-2 x total mass x extent²; 0: none)."""
 
     def __post_init__(self):
         if not self.timestep > 0:

@@ -65,26 +65,6 @@ def _read(path: Path, units: Units | None, allow_outside: bool) -> Model | None:
         raise
 
 
-def _without_zero_efforts(model: Model) -> Model:
-    """SDF files often say effort 0 where they mean 'not given' (PyBullet ignores it), and
-    give empty ranges (lower = upper) to joints they never move; MJCF would read a zero
-    force range and refuse the empty one. Such DoFs are written unlimited (the runner
-    holds undriven DoFs at their start anyway)."""
-    def odd(d):
-        return (d.effort is not None and d.effort <= 0) or (d.limited and d.lower >= d.upper)
-
-    if not any(odd(d) for d in model.dofs):
-        return model
-    model = copy.deepcopy(model)
-    for j in model.joints:
-        for d in j.dofs:
-            if d.effort is not None and d.effort <= 0:
-                d.effort = None
-            if d.limited and d.lower >= d.upper:
-                d.lower = d.upper = None
-    return model
-
-
 def open_source(path: str | Path, engine: str | None = None, units: str | Units | None = None,
                 allow_outside_paths: bool = False, strip_tether: bool = False) -> ModelSource:
     """`units`: the unit system of a foreign file that carries no scan2sim block (e.g.
@@ -115,7 +95,6 @@ def open_source(path: str | Path, engine: str | None = None, units: str | Units 
     if strip_tether and model.world_joint is not None:
         model = copy.deepcopy(model)
         model.joints = [j for j in model.joints if j.parent != "world"]
-    model = _without_zero_efforts(model)
     out_fmt = NATIVE[engine][0]
     out_units = MM_G if model.extent() < SMALL_BODY else SI
     tmp = tempfile.TemporaryDirectory(prefix="scan2sim-sim-")

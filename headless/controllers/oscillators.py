@@ -26,6 +26,8 @@ from ..legs import LEGS
 from .base import DEFAULT_MAX_TORQUE, Action, Controller
 
 TRIPOD = {"LF": 0.0, "RM": 0.0, "LH": 0.0, "RF": np.pi, "LM": np.pi, "RH": np.pi}
+BUILTIN = ("tripod",)
+"""Networks built from the model's legs when the run starts (tripod.tripod_network_for)."""
 
 
 @dataclass
@@ -51,17 +53,28 @@ class Oscillators(Controller):
     kind = "oscillators"
 
     def __init__(self, network: str | Path | dict, duration: float | None = None):
+        """`network`: a YAML file, a dict of the same, or a built-in name (BUILTIN), built
+        from the model's legs when the run starts."""
+        self.path, self.builtin, self._duration = None, None, duration
+        if isinstance(network, str) and network in BUILTIN and not Path(network).exists():
+            self.builtin = network
+            self.duration = duration
+            return
         if isinstance(network, (str, Path)):
             self.path = Path(network)
             if not self.path.exists():
-                raise UserError(f"oscillator network {self.path} does not exist")
+                raise UserError(f"oscillator network {self.path} does not exist; give a YAML file or one of "
+                                f"the built-in networks: {', '.join(BUILTIN)}")
             try:
                 spec = yaml.safe_load(self.path.read_text())
             except yaml.YAMLError as e:
                 raise UserError(f"{self.path} is not valid YAML ({e})") from None
         else:
-            self.path, spec = None, network
-        where = str(self.path or "oscillator network")
+            spec = network
+        self._parse(spec)
+
+    def _parse(self, spec):
+        where = str(self.path or self.builtin or "oscillator network")
         if not isinstance(spec, dict) or not spec.get("oscillators"):
             raise UserError(f"{where}: needs an 'oscillators' mapping (name -> frequency, amplitude, phase)")
         self.spec = spec
@@ -92,12 +105,19 @@ class Oscillators(Controller):
         if not self.muscles:
             raise UserError(f"{where}: needs a 'muscles' list (dof, oscillator, alpha, beta, gamma, delta, rest)")
         self._osc_of = np.array([index[m.oscillator] for m in self.muscles])
-        self.duration = duration if duration is not None else spec.get("duration")
+        self.duration = self._duration if self._duration is not None else spec.get("duration")
         self._tau = np.zeros(len(self.muscles))
         self.max_torque = float(spec.get("max_torque", DEFAULT_MAX_TORQUE))
 
     def setup(self, dof_names, timestep, engine):
         super().setup(dof_names, timestep, engine)
+        if self.builtin is not None:
+            model = engine.source.model
+            if model is None:
+                raise UserError(f"the built-in network {self.builtin!r} is made from the model's legs, but "
+                                f"{engine.source.given} could not be read as a Model; give a network YAML")
+            from .tripod import tripod_network_for
+            self._parse(tripod_network_for(model))
         missing = [m.dof for m in self.muscles if m.dof not in dof_names]
         if missing:
             raise UserError(f"{self.path or 'oscillator network'}: muscle on {missing[0]!r}, which names no DoF "
@@ -171,7 +191,7 @@ class Oscillators(Controller):
                 "equilibrium": getattr(self, "_eq", self.rest)}
 
     def describe(self):
-        return {"kind": self.kind, "network": str(self.path) if self.path else None, "oscillators": self.names,
+        return {"kind": self.kind, "network": str(self.path) if self.path else self.builtin, "oscillators": self.names,
                 "muscle_dofs": [m.dof for m in self.muscles], "spec": self.spec}
 
 

@@ -27,6 +27,13 @@ MUJOCO_SOLREF = (0.02, 1.0)
 """MuJoCo's default contact time constant assumes bodies of metres: a 1 mg fly standing
 on such contacts sinks ≈ g τ² ≈ 4 mm and barely touches a treadmill ball. Geoms left at
 this default get STIFF_STEPS timesteps instead (≈ 10 µm of sinking at 0.5 ms)."""
+ARMATURE = 5e-2
+"""Default hinge armature, as a fraction of total mass x extent² (see _add_armature)."""
+MUJOCO_SOLIMP = (0.9, 0.95, 0.001, 0.5, 2.0)
+"""MuJoCo's default impedance leaks 5-10 % of the unconstrained acceleration, and MuJoCo
+scales a contact's softness by the inertia of what it touches: a foot of 0.5 µg
+carrying a 0.3 mg body sank 50 µm and tipped the insect over. Geoms left at this
+default get STIFF_IMPEDANCE."""
 STIFF_IMPEDANCE = 0.9999
 """Impedance of the PD and lock constraints (MuJoCo's maximum): the fraction 1 − d of the
 unconstrained acceleration leaks through, and a tarsal segment of a few µg carrying the
@@ -138,6 +145,7 @@ class MuJoCoEngine:
     def build_scene(self, start_q, stance_q=None):
         self.reset(start_q)
         scene, L = self.scene, self.u.length
+        self._add_armature()
         locks = dict(getattr(self, "_locks", []))
         for name in self.dof_names:
             k = self._col[name]
@@ -200,11 +208,32 @@ class MuJoCoEngine:
                 g.solref = [soft, 1.0]
             elif np.allclose(g.solref, MUJOCO_SOLREF):
                 g.solref = [STIFF_STEPS * self.timestep, 1.0]
+            if np.allclose(g.solimp, MUJOCO_SOLIMP):
+                g.solimp = [STIFF_IMPEDANCE, STIFF_IMPEDANCE, *MUJOCO_SOLIMP[2:]]
         self._compile()
         self._index()
         self._pending = sorted(range(len(scene.projectiles)), key=lambda k: scene.projectiles[k].time)
         self.reset(start_q)
         self._inertia = self._effective_inertia_now()
+
+    def _add_armature(self):
+        """Armature on the body's hinges that have none (not on support DoFs). A 0.3 µg
+        tarsal segment against a 0.3 mg body made MuJoCo's constraint solver stop on
+        garbage forces (a walking insect spun away); a little joint-space inertia, about
+        ARMATURE x mass x extent², conditions it without touching gravity or contacts."""
+        arm = self.physics.armature
+        if arm is None:
+            model = self.source.model
+            size = model.extent() if model is not None else float(np.ptp(self.d.xpos[self._fly_bodies], axis=0).max()
+                                                                    / self.u.length)
+            arm = ARMATURE * self.total_mass * size ** 2
+        self.armature = float(arm)
+        if arm <= 0:
+            return
+        hinges = set(self.dof_names) - set(self.tether_dofs)
+        for j in self.spec.joints:
+            if j.name in hinges and j.type == mujoco.mjtJoint.mjJNT_HINGE and not j.armature:
+                j.armature = arm * self.u.inertia
 
     def _collision_geom(self, link: str) -> str:
         for g in self.spec.geoms:

@@ -1,0 +1,153 @@
+"""A tripod gait network for any insect-like Model, from its leg DoFs.
+
+Legs are found by name as in headless/legs.py (a tarsal link per leg LF .. RH); a leg's
+DoFs are those of the joints between the body and its tarsus. What each DoF does to
+the foot at the built posture (the leg's Jacobian J, not the DoF names, which each rig
+spells its own way) turns a foot path into joint motions: the foot is to move on an
+ellipse, `stride` forward and back and `height` up while it moves forward,
+
+    Δq(θ) = J⁺ (s cos θ · forward − h sin θ · up)  =  R cos(θ + ψ) per DoF
+
+(J⁺ damped least squares),
+
+so each DoF gets one Ekeberg muscle with amplitude R and phase ψ on its leg's
+oscillator. A lift by one hinge of a sprawled leg also swings the foot sideways, and
+a tripod of such pushes sent the synthetic insect skidding; J⁺ cancels that with the
+other DoFs. The strokes are centred on the centre of mass (rest = J⁺ shift), so that
+each tripod's triangle holds it. The six oscillators are coupled in the tripod
+pattern (LF RM LH against RF LM RH). The result is the dict `Oscillators` reads
+(`yaml.safe_dump` writes it as NETWORK.yaml); `--oscillators tripod` builds it."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from scan2sim.errors import UserError
+from scan2sim.exporters.model import WORLD, Model
+
+from ..legs import leg_tips
+from .oscillators import TRIPOD
+
+DAMPING = 0.3
+"""Damped least squares for the leg's inverse kinematics (fraction of its largest gain)."""
+
+
+def _leg_chain(model: Model, tip: str) -> list:
+    """Joints with DoFs from the body out to `tip` (body side first)."""
+    chain, link = [], tip
+    root = model.root.name
+    while link != root:
+        joint = model.parent_joint(link)
+        if joint is None or joint.parent == WORLD:
+            break
+        chain.append(joint)
+        link = joint.parent
+    return [j for j in reversed(chain) if j.dofs]
+
+
+def tripod_network_for(model: Model, frequency: float = 6.0, stride: float = 0.06, height: float = 0.04,
+                       stiffness: float = 0.4, damping: float = -0.9, coupling: float = 20.0,
+                       forward=(1.0, 0.0, 0.0), up=(0.0, 0.0, 1.0)) -> dict:
+    """A tripod network for `model` (an SI Model). `stride`, `height`: half the foot's
+    stroke and its lift, as fractions of the body's extent; `stiffness`, `damping`:
+    inertia-scaled Ekeberg gains (like the replay's Kp, Kd); `coupling`: oscillator
+    coupling weight; `forward`, `up`: directions in the model frame."""
+    tips = leg_tips([lk.name for lk in model.links])
+    if len(tips) < 6:
+        found = ", ".join(tips) or "none"
+        raise UserError(f"model {model.name}: a tripod needs six legs LF LM LH RF RM RH with tarsal links named "
+                        f"like LFTarsus (found {found}); write the network YAML by hand (docs/simulation.md)")
+    forward = np.asarray(forward, float) / np.linalg.norm(forward)
+    up = np.asarray(up, float) / np.linalg.norm(up)
+    size = model.extent()
+    legs = {leg: _Leg.of(model, leg, tip) for leg, tip in tips.items()}
+    ahead = float(np.mean([leg.foot0 @ forward for leg in legs.values()]) - model.center_of_mass() @ forward)
+    oscillators, muscles = {}, []
+    for name, leg in legs.items():
+        rest = leg.reach(leg.foot0 - forward * ahead)
+        pinv = _damped_pinv(leg.jacobian(rest))
+        a = pinv @ (forward * stride * size)
+        b = pinv @ (up * height * size)
+        oscillators[name] = {"frequency": frequency, "amplitude": 1.0, "initial_amplitude": 0.0,
+                             "phase": float(TRIPOD[name])}
+        for dof, ak, bk, rk in zip(leg.dofs, a, b, rest):
+            amp = float(np.hypot(ak, bk))
+            muscles.append({"dof": dof.name, "oscillator": name, "alpha": stiffness * amp, "beta": stiffness / 2.0,
+                            "gamma": 1.0, "delta": damping, "rest": _inside(float(rk), dof, amp),
+                            "phase": float(np.arctan2(bk, ak)), "scale": "inertia"})
+    couplings = [{"from": a, "to": b, "weight": coupling, "bias": float(TRIPOD[a] - TRIPOD[b])}
+                 for a in oscillators for b in oscillators if a != b]
+    return {"frequency": frequency, "convergence": 20.0, "oscillators": oscillators, "couplings": couplings,
+            "muscles": muscles}
+
+
+def _inside(rest: float, dof, amplitude: float) -> float:
+    """Keep the stroke inside the DoF's limits."""
+    if dof.lower is None or dof.upper is None:
+        return rest
+    lo, hi = dof.lower + amplitude, dof.upper - amplitude
+    return float(np.clip(rest, lo, hi)) if lo <= hi else 0.5 * (dof.lower + dof.upper)
+
+
+def _damped_pinv(jac: np.ndarray, damping: float = DAMPING) -> np.ndarray:
+    """Jᵀ (J Jᵀ + λ² I)⁻¹ with λ = `damping` x the largest singular value: near a
+    stretched-leg singularity the plain J⁺ asked a hind leg for 1.5 rad strokes."""
+    lam = damping * np.linalg.norm(jac, 2)
+    return jac.T @ np.linalg.inv(jac @ jac.T + lam ** 2 * np.eye(jac.shape[0]))
+
+
+def _rotate(p: np.ndarray, axis: np.ndarray, centre: np.ndarray, angle: float) -> np.ndarray:
+    k = axis
+    v = p - centre
+    c, s = np.cos(angle), np.sin(angle)
+    return centre + v * c + np.cross(k, v) * s + k * (k @ v) * (1 - c)
+
+
+@dataclass
+class _Leg:
+    """A leg's hinges with their axes and centres at the built posture (world frame,
+    body side first) and its foot; kinematics by the product of exponentials."""
+
+    dofs: list
+    axes: np.ndarray
+    centres: np.ndarray
+    foot0: np.ndarray
+
+    @classmethod
+    def of(cls, model: Model, leg: str, tip: str) -> "_Leg":
+        dofs, axes, centres = [], [], []
+        for j in _leg_chain(model, tip):
+            if j.child == tip:
+                continue  # the tarsus's own joint turns the foot, not where it is
+            frame = model.link(j.child).pose @ j.pose
+            for d in j.dofs:
+                if d.type == "hinge":
+                    dofs.append(d)
+                    axes.append(frame.rotation @ np.asarray(d.axis, dtype=float))
+                    centres.append(np.asarray(frame.xyz, dtype=float))
+        if len(dofs) < 2:
+            raise UserError(f"model {model.name}: leg {leg} has {len(dofs)} hinge between the body and {tip}; a "
+                            "tripod needs at least two to swing and lift the foot")
+        link = model.link(tip)
+        foot = np.asarray(link.pose.transform_point(link.inertial.com), dtype=float)
+        axes = np.array(axes)
+        return cls(dofs, axes / np.linalg.norm(axes, axis=1, keepdims=True), np.array(centres), foot)
+
+    def foot(self, q: np.ndarray) -> np.ndarray:
+        p = self.foot0
+        for k in reversed(range(len(self.dofs))):
+            p = _rotate(p, self.axes[k], self.centres[k], q[k])
+        return p
+
+    def jacobian(self, q: np.ndarray, eps: float = 1e-6) -> np.ndarray:
+        p = self.foot(q)
+        return np.column_stack([(self.foot(q + eps * e) - p) / eps for e in np.eye(len(q))])
+
+    def reach(self, target: np.ndarray, iterations: int = 20) -> np.ndarray:
+        """The smallest posture change (Gauss-Newton on J⁺) that puts the foot at `target`."""
+        q = np.zeros(len(self.dofs))
+        for _ in range(iterations):
+            q = q + _damped_pinv(self.jacobian(q)) @ (target - self.foot(q))
+        return q
