@@ -107,7 +107,6 @@ def start(arm, settings: SimSettings) -> SimRun:
     name, fmt = MODEL_FILE[settings.engine]
     model_file = out.parent / f"{out.stem}_model" / name
     export_rig(arm, model_file, fmt, settings.units)
-    out.unlink(missing_ok=True)
     cmd = python_command(py) + ["-m", "scan2sim.cli", "simulate", str(model_file), "--out", str(out),
                                 "--engine", settings.engine, "--duration", repr(float(settings.duration)),
                                 "--timestep", repr(float(settings.timestep)), "--scene", settings.scene]
