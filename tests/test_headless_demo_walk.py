@@ -1,0 +1,85 @@
+"""The README demo: a synthetic insect built by the mesh pipeline (sample -> mesh ->
+build) walks forward on flat ground with `scan2sim simulate MODEL --oscillators tripod`,
+carrying its weight on its feet."""
+
+import numpy as np
+import pytest
+import yaml
+
+from scan2sim.cli import main
+from scan2sim.errors import UserError
+from scan2sim.exporters.formats import read_model
+from scan2sim.headless.controllers.oscillators import TRIPOD, Oscillators
+from scan2sim.headless.controllers.tripod import _Leg, tripod_network_for
+from scan2sim.headless.legs import leg_tips
+from scan2sim.headless.log import read_log
+
+MESH = ["--threshold", "115", "--second-threshold", "85", "--second-box", "92:99,34:167,10:128"]
+
+
+@pytest.fixture(scope="module")
+def insect(tmp_path_factory):
+    """The whole chain of the demo, through the command line."""
+    root = tmp_path_factory.mktemp("demo")
+    s, parts, model = root / "s", root / "parts", root / "model"
+    assert main(["sample", "--out", str(s)]) == 0
+    assert main(["mesh", str(s / "scan"), *MESH, "--labels", str(s / "labels.npz"), "--out", str(parts)]) == 0
+    assert main(["build", str(parts), "--rig", str(s / "rig.yaml"), "--out", str(model)]) == 0
+    return model
+
+
+def test_tripod_network_moves_each_foot_on_a_forward_stroke(sample):
+    """Pure kinematics on the exporters' sample insect: every foot of the network's
+    posture path moves forward while lifted and back while down, and the legs are
+    coupled in two antiphase tripods."""
+    net = tripod_network_for(sample)
+    assert set(net["oscillators"]) == set(TRIPOD)
+    biases = {(c["from"], c["to"]): c["bias"] for c in net["couplings"]}
+    assert biases[("LF", "RM")] == 0 and abs(biases[("LF", "RF")]) == pytest.approx(np.pi)
+    size = sample.extent()
+    for leg, tip in leg_tips([lk.name for lk in sample.links]).items():
+        chain = _Leg.of(sample, leg, tip)
+        mine = {m["dof"]: m for m in net["muscles"] if m["oscillator"] == leg}
+        assert set(mine) == {d.name for d in chain.dofs}
+        theta = np.linspace(0, 2 * np.pi, 64, endpoint=False)
+        feet = np.array([chain.foot(np.array([mine[d.name]["rest"] + mine[d.name]["alpha"] / (2 * mine[d.name]["beta"])
+                                              * np.cos(t + mine[d.name]["phase"]) for d in chain.dofs]))
+                         for t in theta])
+        x, z = feet[:, 0], feet[:, 2]
+        assert np.ptp(x) > 0.05 * size  # a real stroke
+        forward = np.gradient(x) > 0
+        assert z[forward].mean() > z[~forward].mean() + 0.01 * size  # lifted while swinging forward
+        assert np.ptp(feet[:, 1]) < 0.5 * np.ptp(x)  # not a sideways push
+
+
+def test_tripod_needs_six_named_legs(sample):
+    import copy
+    legless = copy.deepcopy(sample)
+    for lk in legless.links:
+        lk.name = lk.name.replace("Tarsus", "Foot")
+    with pytest.raises(UserError, match="six legs"):
+        tripod_network_for(legless)
+
+
+@pytest.mark.slow
+def test_synthetic_insect_walks_forward_in_mujoco(insect, tmp_path, capsys):
+    out = tmp_path / "walk.h5"
+    assert main(["simulate", str(insect / "model.xml"), "--oscillators", "tripod", "--scene", "flat",
+                 "--duration", "1", "--out", str(out), "--no-progress"]) == 0
+    log = read_log(out)
+    assert log.attrs["engine"] == "mujoco" and log.attrs["status"] == "finished"
+    assert log.attrs["controller"]["network"] == "tripod"
+    com = log.data["com"]
+    dx, dy = com[-1, :2] - com[0, :2]
+    size = read_model(insect / "model.json").extent()
+    assert dx > 0.5 * size  # half a body length forward in 1 s
+    assert abs(dy) < 0.25 * dx
+    fz = log.data["contacts/normal_force"][:, :, 2]
+    weight = log.attrs["total_mass"] * 9.81
+    assert abs(fz[len(fz) // 2:].sum(1).mean() / weight - 1) < 0.1
+    feet = [log.link_index(n) for n in log.link_names if "Tarsus" in n]
+    assert fz[:, feet].sum() > 0.95 * fz.sum()  # on its feet, not on its belly or back
+    # The network the run used can be written out and run again from YAML.
+    net = tmp_path / "tripod.yaml"
+    net.write_text(yaml.safe_dump(log.attrs["controller"]["spec"]))
+    assert sorted(Oscillators(net).names) == sorted(log.attrs["controller"]["oscillators"])
