@@ -5,9 +5,11 @@ overlays, side by side in one run, and 2 parallel render workers against 1.
 
 Without --log it renders the sample insect (27 links) gliding over the ground with a
 tripod gait's contacts (six force arrows, CoM marker + trail, support polygon, caption).
-Per-frame times are render calls only (scene built once per variant, then frames
-rendered alternately, best of --repeats); the worker comparison is the whole job
-(`scan2sim render ... --workers N --no-video`) wall time, including process start-up."""
+Per-frame times are render calls only: the scene is built once and every frame is
+rendered with the overlays' collection shown and then hidden, back to back (best of
+--repeats). The worker comparison is the whole job (`scan2sim render ... --workers N
+--no-video`) wall time, process start-up included, with Mesa's software rasteriser at
+its default threads and at one thread per process."""
 
 from __future__ import annotations
 
@@ -70,16 +72,46 @@ def _job(log, model, out, overlays: bool, frames: int, workers: int = 1) -> Job:
     return render.job_from_args(parser.parse_args(argv))
 
 
-def per_frame(blends: dict[str, Path], frames: list[int], out: Path, repeats: int) -> dict[str, float]:
-    best = {k: float("inf") for k in blends}
+def ab_per_frame(prep, frames: list[int], out: Path, repeats: int) -> dict[str, float]:
+    """Seconds per frame with and without overlays: each frame rendered both ways back to back (the
+    overlays' collection hidden for the second), so load from other jobs hits both alike."""
+    scene = bpy.context.scene
+    layer = prep.replay.overlays
+    best = {"with overlays": float("inf"), "without overlays": float("inf")}
+    render_job.render_frames(frames[:1], out, progress=False)  # warm: shaders, mesh upload
     for _ in range(repeats):
-        for name, blend in blends.items():
-            render_job.open_blend(blend)
-            render_job.render_frames(frames[:1], out / name, progress=False)  # warm: shaders, mesh upload
-            t0 = time.perf_counter()
-            render_job.render_frames(frames, out / name, progress=False)
-            best[name] = min(best[name], (time.perf_counter() - t0) / len(frames))
+        total = dict.fromkeys(best, 0.0)
+        for f in frames:
+            for name, hidden in (("with overlays", False), ("without overlays", True)):
+                layer.hide_render = hidden
+                t0 = time.perf_counter()
+                render_job.render_frames([f], out / name.replace(" ", "_"), progress=False)
+                total[name] += time.perf_counter() - t0
+        for name in best:
+            best[name] = min(best[name], total[name] / len(frames))
+    layer.hide_render = False
     return best
+
+
+def job_walls(log, model, tmp: Path, frames: int, threads: str | None) -> dict[int, float]:
+    """Whole-job wall time with 1 and 2 workers (interleaved, best of two); `threads` sets the
+    software rasteriser's threads per process (LP_NUM_THREADS), None leaves Mesa's default (all cores)."""
+    saved = os.environ.get("LP_NUM_THREADS")
+    if threads is not None:
+        os.environ["LP_NUM_THREADS"] = threads
+    walls: dict[int, float] = {}
+    try:
+        for workers in (1, 2, 1, 2):
+            job = _job(log, model, tmp / f"w{workers}", True, frames, workers)
+            t0 = time.perf_counter()
+            render.execute(job)
+            walls[workers] = min(walls.get(workers, float("inf")), time.perf_counter() - t0)
+    finally:
+        if saved is None:
+            os.environ.pop("LP_NUM_THREADS", None)
+        else:
+            os.environ["LP_NUM_THREADS"] = saved
+    return walls
 
 
 def main() -> int:
@@ -92,31 +124,27 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="bench-render-") as tmp:
         tmp = Path(tmp)
         log, model = (Path(args.log), Path(args.model)) if args.log else walking_log(tmp)
-        blends = {}
-        for name, on in (("with overlays", True), ("without overlays", False)):
-            job = _job(log, model, tmp / "o", on, args.frames)
-            t0 = time.perf_counter()
+        job = _job(log, model, tmp / "o", True, args.frames)
+        t0 = time.perf_counter()
+        with render_job.quiet_stdout():
             prep = render_job.build(job)
-            built = time.perf_counter() - t0
-            blends[name] = tmp / f"{name.replace(' ', '_')}.blend"
-            render_job.save_blend(blends[name])
-            print(f"{name}: scene built in {built:.2f} s, {len(bpy.data.objects)} objects", file=sys.stderr)
+        n_overlay = len(prep.replay.overlays.all_objects)
+        print(f"scene built in {time.perf_counter() - t0:.2f} s: {len(bpy.data.objects)} objects, "
+              f"{n_overlay} of them overlays", file=sys.stderr)
         frames = prep.frames[:args.frames]
-        times = per_frame(blends, frames, tmp / "frames", args.repeats)
+        with render_job.quiet_stdout():
+            times = ab_per_frame(prep, frames, tmp / "frames", args.repeats)
         on, off = times["with overlays"], times["without overlays"]
-        print(f"\n1280x720 Workbench, {len(frames)} frames, best of {args.repeats}")
-        print(f"| variant | s / frame |\n|---|---|")
+        print(f"\n1280x720 Workbench (8x AA), {len(frames)} frames, each rendered with and without overlays "
+              f"back to back, best of {args.repeats}")
+        print("| variant | s / frame |\n|---|---|")
         print(f"| without overlays | {off:.3f} |\n| with overlays | {on:.3f} |")
         print(f"overlay overhead: {100 * (on / off - 1):+.1f} % (target <= 20 %)")
-
-        walls = {}
-        for workers in (1, 2, 1, 2):
-            job = _job(log, model, tmp / f"w{workers}", True, args.frames, workers)
-            t0 = time.perf_counter()
-            render.execute(job)
-            walls[workers] = min(walls.get(workers, float("inf")), time.perf_counter() - t0)
-        print(f"\nwhole job, {args.frames} frames: 1 worker {walls[1]:.1f} s, 2 workers {walls[2]:.1f} s, "
-              f"speed-up x{walls[1] / walls[2]:.2f} (target >= 1.7)")
+        for threads in (None, "1"):
+            walls = job_walls(log, model, tmp, args.frames, threads)
+            label = "Mesa default threads" if threads is None else f"LP_NUM_THREADS={threads}"
+            print(f"whole job ({label}), {args.frames} frames: 1 worker {walls[1]:.1f} s, "
+                  f"2 workers {walls[2]:.1f} s, speed-up x{walls[1] / walls[2]:.2f} (target >= 1.7)")
         self_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
         child_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
         print(f"peak memory: this process {self_mb:.0f} MB, largest worker {child_mb:.0f} MB")

@@ -17,6 +17,8 @@ from bpy.app.handlers import persistent
 
 RGBA = tuple[float, float, float, float]
 GRAVITY = 9.81
+LIFT = 0.004
+"""Height of ground overlays above the ground, in body lengths (the CoM disc sits twice as high)."""
 
 
 @dataclass
@@ -51,9 +53,10 @@ class ComStyle:
 @dataclass
 class SupportStyle:
     show: bool = True
-    inside: RGBA = (0.10, 0.75, 0.25, 0.55)
-    """Colour while the CoM's ground projection lies inside the polygon (statically stable)."""
-    outside: RGBA = (0.95, 0.15, 0.10, 0.55)
+    inside: RGBA = (0.20, 0.78, 0.35, 1.0)
+    """Colour while the CoM's ground projection lies inside the polygon (statically stable).
+    Opaque by default: a transparent one costs Workbench a second pass per frame."""
+    outside: RGBA = (0.95, 0.20, 0.15, 1.0)
 
 
 @dataclass
@@ -358,7 +361,7 @@ def centre_of_mass(ctx: _Ctx) -> list:
         v, f = _disc(1.3 * size)
         ring = _mesh_object("CoM projection", v, f, _material("CoM projection colour", st.color), ctx.collection)
         below = com.copy()
-        below[:, 2] = ctx.ground + 0.02 * size
+        below[:, 2] = ctx.ground + 2 * LIFT * ctx.length
         set_vector_keys(ring, "location", fr, below)
         ring["scan2sim_overlay"] = "com_projection"
         out.append(ring)
@@ -445,7 +448,7 @@ def support_polygon(ctx: _Ctx, groups: dict[str, list[str]] | None) -> list:
     feet = stance_feet(ctx, groups)
     corners = max(3, max((len(f) for f in feet), default=0))
     fr, n = ctx.tl.frames, len(ctx.tl.frames)
-    lift = 0.01 * ctx.length
+    lift = LIFT * ctx.length
     loc = np.zeros((n, corners, 3))
     hidden = np.zeros(n, dtype=bool)
     stable = np.zeros(n, dtype=bool)

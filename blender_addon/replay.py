@@ -518,6 +518,9 @@ class Replay:
     timeline: Timeline
     log: LogData
     collection: object
+    """Everything the replay added: the ground or ball, and the overlays collection."""
+    overlays: object
+    """The overlays' own collection (hide it to switch them all off at once)."""
     objects: dict
     warnings: list[str]
 
@@ -525,11 +528,7 @@ class Replay:
 def replay_collection(scene, name: str):
     """A fresh collection for the replay's own objects (a reload replaces the previous one)."""
     full = f"{name}{COLLECTION_SUFFIX}"
-    old = bpy.data.collections.get(full)
-    if old is not None:
-        for ob in list(old.objects):
-            bpy.data.objects.remove(ob, do_unlink=True)
-        bpy.data.collections.remove(old)
+    _remove_collection(bpy.data.collections.get(full))
     coll = bpy.data.collections.new(full)
     scene.collection.children.link(coll)
     return coll
@@ -571,14 +570,16 @@ def load_log(context_or_scene, path_or_log, target, options: ReplayOptions | Non
     length = body_length(target)
     objects = {"environment": build_environment(log, tl, coll, length) if options.environment else []}
     meshes = _link_meshes(target) if is_rig else {n: [o] for n, o in target.items()}
-    objects.update(overlays.build(scene, log, tl, coll, options.overlays, length, ground_height(log),
+    layer = bpy.data.collections.new(f"{name} overlays")
+    coll.children.link(layer)
+    objects.update(overlays.build(scene, log, tl, layer, options.overlays, length, ground_height(log),
                                   link_groups=link_groups, link_meshes=meshes, dof_links=dof_links))
     fps = float(options.fps)
     scene.render.fps = max(1, int(round(fps)))
     scene.render.fps_base = scene.render.fps / fps
     scene.frame_start, scene.frame_end = tl.frame_start, tl.frame_end
     scene.frame_set(tl.frame_start)
-    return Replay(tl, log, coll, objects, warnings)
+    return Replay(tl, log, coll, layer, objects, warnings)
 
 
 def clear_replay(scene, target) -> None:
@@ -601,12 +602,17 @@ def clear_replay(scene, target) -> None:
             del target[MUTED_KEY]
         for pb in target.pose.bones:
             pb.matrix_basis.identity()
-    full = f"{target.name if is_rig else 'scan2sim'}{COLLECTION_SUFFIX}"
-    old = bpy.data.collections.get(full)
-    if old is not None:
-        for ob in list(old.objects):
-            bpy.data.objects.remove(ob, do_unlink=True)
-        bpy.data.collections.remove(old)
+    _remove_collection(bpy.data.collections.get(f"{target.name if is_rig else 'scan2sim'}{COLLECTION_SUFFIX}"))
+
+
+def _remove_collection(coll) -> None:
+    if coll is None:
+        return
+    for child in list(coll.children):
+        _remove_collection(child)
+    for ob in list(coll.objects):
+        bpy.data.objects.remove(ob, do_unlink=True)
+    bpy.data.collections.remove(coll)
 
 
 def _link_meshes(arm) -> dict[str, list]:

@@ -23,6 +23,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 HERE = Path(__file__).resolve()
@@ -241,13 +242,18 @@ def run_command(cmd: list[str]) -> int:
 
 
 def _dispatch(cmds: list[list[str]], executor: str) -> None:
-    """Run the frame chunks through the project's executor (local processes or Dask)."""
-    from .executors import make_executor
-    ex = make_executor(executor, len(cmds))
-    try:
-        codes = dict(ex.run_all(run_command, cmds))
-    finally:
-        ex.close()
+    """Run the frame chunks: each is its own Blender process, started from threads here (a
+    process pool would re-import bpy in every child), or from Dask workers."""
+    if executor == "local":
+        with ThreadPoolExecutor(len(cmds)) as pool:
+            codes = dict(enumerate(pool.map(run_command, cmds)))
+    else:
+        from .executors import make_executor
+        ex = make_executor(executor, len(cmds))
+        try:
+            codes = dict(ex.run_all(run_command, cmds))
+        finally:
+            ex.close()
     bad = sorted(k for k, c in codes.items() if c != 0)
     if bad:
         raise UserError(f"render worker {bad[0]} failed (exit code {codes[bad[0]]}); see its message above")

@@ -131,7 +131,11 @@ def set_look(scene, look: Look, body_length: float) -> None:
     if look.engine not in ENGINES:
         raise UserError(f"unknown render engine {look.engine!r}; use one of {', '.join(ENGINES)}")
     r = scene.render
-    r.engine = ENGINES[look.engine]
+    try:
+        r.engine = ENGINES[look.engine]
+    except TypeError:
+        # Blender 4.2-4.4 call the new EEVEE "BLENDER_EEVEE_NEXT".
+        r.engine = f"{ENGINES[look.engine]}_NEXT"
     r.resolution_x, r.resolution_y = look.resolution
     r.resolution_percentage = 100
     r.film_transparent = look.transparent
