@@ -1,25 +1,32 @@
 """Runner overhead and sweep throughput, side by side in one process.
 
-1. The raw engine step loop (PyBullet stepSimulation on NeuroMechFly on the treadmill,
-   PD targets set once) against the full runner (replay controller + observation +
-   HDF5 logging every step) on the same model, scene and step count.
-2. A local sweep of N runs on 1 process and on 2 processes.
+1. Per engine, the raw engine step loop (PyBullet stepSimulation / MuJoCo mj_step on
+   NeuroMechFly on the treadmill, PD targets set once) against the full runner (replay
+   controller + observation + HDF5 logging every step) on the same model, scene and
+   step count. Repetitions are interleaved (raw, full, raw, full, ...) and the median
+   of each is compared, so that load from other jobs hits both alike.
+2. A local sweep of N replay runs on 1 process and on 2 processes (the 2-process run
+   first and last, the 1-process run between, the mean of the two 2-process runs).
 
-    /work/venv/bin/python bench/bench_sim.py [--steps 400] [--runs 4]
+    /work/venv/bin/python bench/bench_sim.py [--engines pybullet mujoco] [--steps 400] [--reps 5]
+                                             [--runs 4] [--run-duration 0.25] [--sweep-engine mujoco]
+                                             [--no-sweep]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import resource
+import statistics
 import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
-import pybullet as pb
 
+from scan2sim.headless.controllers.base import Action
 from scan2sim.headless.controllers.replay import Replay
 from scan2sim.headless.engines import make_engine
 from scan2sim.headless.runner import RunConfig, simulate
@@ -32,60 +39,96 @@ SDF = DATA / "sdf" / "neuromechfly_noLimits.sdf"
 ANGLES = DATA / "walking_fly1_joint_angles.csv"
 
 
-def raw_loop(steps: int) -> float:
-    src = open_source(SDF, "pybullet", "mm-g", allow_outside_paths=True)
+def raw_loop(engine_name: str, steps: int) -> float:
+    """Seconds for `steps` bare engine steps after the same scene set-up as the runner."""
+    src = open_source(SDF, engine_name, "mm-g", allow_outside_paths=True)
     engine = make_engine(src, Scene("treadmill"), Physics())
-    ctrl = Replay(ANGLES)
-    ctrl.setup(engine.dof_names, engine.timestep, engine)
-    engine.start_q = {**engine.start_q, **ctrl.start()}
-    engine.build_scene(engine.start_q, ctrl.postures())
-    a = ctrl.step(0.0, None)
-    cols = engine.columns(a.position_names)
-    n = len(cols)
-    engine.set_position_targets(cols, a.q, a.qd, np.full(n, a.kp), np.full(n, a.kd), np.full(n, a.max_force))
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        pb.stepSimulation(physicsClientId=engine.c)
-    dt = time.perf_counter() - t0
-    engine.close()
-    src.close()
-    return dt
+    try:
+        ctrl = Replay(ANGLES)
+        ctrl.setup(engine.dof_names, engine.timestep, engine)
+        engine.start_q = {**engine.start_q, **ctrl.start()}
+        held = [n for n in engine.dof_names if n not in ctrl.driven()]
+        engine.lock(held, engine.start_q)
+        engine.build_scene(engine.start_q, ctrl.postures())
+        a = ctrl.step(0.0, None)
+        hold = Action(held, np.array([engine.start_q.get(n, 0.0) for n in held]), np.zeros(len(held)))
+        for act in (hold, a):  # the same motors the runner drives (MuJoCo: locks are constraints)
+            cols = engine.columns(act.position_names)
+            n = len(cols)
+            engine.set_position_targets(cols, act.q, act.qd, np.full(n, act.kp), np.full(n, act.kd),
+                                        np.full(n, act.max_force))
+        if engine_name == "pybullet":
+            import pybullet as pb
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                pb.stepSimulation(physicsClientId=engine.c)
+        else:
+            import mujoco
+            engine.step()  # writes the PD targets into the model once
+            m, d = engine.m, engine.d
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                mujoco.mj_step(m, d)
+        return time.perf_counter() - t0
+    finally:
+        engine.close()
+        src.close()
 
 
-def full_runner(steps: int, out: Path) -> float:
-    r = simulate(RunConfig(str(SDF), str(out), Replay(ANGLES), units="mm-g", allow_outside_paths=True,
-                           scene=Scene("treadmill"), duration=steps * 5e-4, progress=False))
+def full_runner(engine_name: str, steps: int, out: Path) -> float:
+    """Seconds of the runner's loop (controller, observation, log) for `steps` steps."""
+    r = simulate(RunConfig(str(SDF), str(out), Replay(ANGLES), engine=engine_name, units="mm-g",
+                           allow_outside_paths=True, scene=Scene("treadmill"), duration=steps * 5e-4,
+                           progress=False))
     return r.wall_time
 
 
-def sweep_time(runs: int, workers: int, out: Path) -> float:
-    spec = {"base": {"model": str(SDF), "units": "mm-g", "allow_outside_paths": True, "duration": 0.1,
-                     "scene": {"kind": "treadmill"}, "controller": {"kind": "replay", "table": str(ANGLES)}},
+def sweep_time(engine_name: str, runs: int, duration: float, workers: int, out: Path) -> float:
+    spec = {"base": {"model": str(SDF), "engine": engine_name, "units": "mm-g", "allow_outside_paths": True,
+                     "duration": duration, "scene": {"kind": "treadmill"},
+                     "controller": {"kind": "replay", "table": str(ANGLES)}},
             "grid": {"controller.kp": [0.3 + 0.01 * k for k in range(runs)]}}
     t0 = time.perf_counter()
     sweep(spec, out, workers=workers, progress=False)
     return time.perf_counter() - t0
 
 
+def overhead(engine_name: str, steps: int, reps: int, tmp: Path) -> None:
+    raw, full = [], []
+    for k in range(reps):
+        raw.append(raw_loop(engine_name, steps))
+        full.append(full_runner(engine_name, steps, tmp / f"{engine_name}{k}.h5"))
+    r, f = statistics.median(raw), statistics.median(full)
+    print(f"{engine_name:8s} raw step loop : median {r / steps * 1e3:.3f} ms/step "
+          f"(runs {', '.join(f'{x / steps * 1e3:.2f}' for x in raw)})")
+    print(f"{engine_name:8s} full runner   : median {f / steps * 1e3:.3f} ms/step "
+          f"(runs {', '.join(f'{x / steps * 1e3:.2f}' for x in full)})")
+    print(f"{engine_name:8s} runner overhead: {(f / r - 1) * 100:+.1f} % (target <= 10 %)")
+
+
 def main(argv=None):
     p = argparse.ArgumentParser()
+    p.add_argument("--engines", nargs="+", default=["pybullet", "mujoco"], choices=("pybullet", "mujoco"))
     p.add_argument("--steps", type=int, default=400)
+    p.add_argument("--reps", type=int, default=5)
     p.add_argument("--runs", type=int, default=4)
+    p.add_argument("--run-duration", type=float, default=0.25, help="simulated s per sweep run")
+    p.add_argument("--sweep-engine", default="mujoco", choices=("pybullet", "mujoco"))
+    p.add_argument("--no-sweep", action="store_true")
     a = p.parse_args(argv)
+    print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} CPUs")
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        raw, full = [], []
-        for k in range(3):  # interleaved, best of three, to be fair to both under machine noise
-            raw.append(raw_loop(a.steps))
-            full.append(full_runner(a.steps, tmp / f"run{k}.h5"))
-        r, f = min(raw), min(full)
-        print(f"raw step loop : {r:.3f} s for {a.steps} steps ({r / a.steps * 1e3:.3f} ms/step)")
-        print(f"full runner   : {f:.3f} s for {a.steps} steps ({f / a.steps * 1e3:.3f} ms/step)")
-        print(f"runner overhead: {(f / r - 1) * 100:+.1f} % (target <= 10 %)")
-        one = sweep_time(a.runs, 1, tmp / "s1")
-        two = sweep_time(a.runs, 2, tmp / "s2")
-        print(f"sweep of {a.runs} runs: 1 process {one:.2f} s, 2 processes {two:.2f} s, "
-              f"speed-up {one / two:.2f}x (target >= 1.8x)")
+        for name in a.engines:
+            overhead(name, a.steps, a.reps, tmp)
+        if not a.no_sweep:
+            two = [sweep_time(a.sweep_engine, a.runs, a.run_duration, 2, tmp / "s2a")]
+            one = sweep_time(a.sweep_engine, a.runs, a.run_duration, 1, tmp / "s1")
+            two.append(sweep_time(a.sweep_engine, a.runs, a.run_duration, 2, tmp / "s2b"))
+            t2 = statistics.mean(two)
+            print(f"sweep ({a.sweep_engine}) of {a.runs} runs x {a.run_duration} s: 1 process {one:.2f} s, "
+                  f"2 processes {t2:.2f} s ({two[0]:.2f}, {two[1]:.2f}), speed-up {one / t2:.2f}x (target >= 1.8x)")
+    print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"peak memory (this process): {peak:.0f} MiB")
     return 0

@@ -202,28 +202,36 @@ def read_log(path: str | Path) -> RunLog:
         f = h5py.File(path, "r", locking=False)
     except OSError as e:
         raise UserError(f"{path} is not a readable HDF5 file ({e}); it may be damaged beyond its last flush") from None
-    with f:
-        if f.attrs.get("format") != FORMAT:
-            raise UserError(f"{path} is not a scan2sim run log (no format={FORMAT!r} attribute)")
-        attrs = {}
-        for k, v in f.attrs.items():
-            if isinstance(v, bytes):
-                v = v.decode()
-            if k in ("controller", "scene", "physics"):
-                v = json.loads(v)
-            elif isinstance(v, np.generic):
-                v = v.item()
-            attrs[k] = v
-        n = int(attrs["n_complete"])
-        data: dict[str, np.ndarray] = {}
+    try:
+        with f:
+            return _read_open(path, f)
+    except (RuntimeError, KeyError, OSError) as e:
+        # h5py sees half-written metadata when the run is writing at this moment.
+        raise UserError(f"{path} could not be read ({e}); if its run is still writing it, read it again") from None
 
-        def visit(name, obj):
-            if isinstance(obj, h5py.Dataset) and not name.endswith("names"):
-                data[name] = obj[:n]
 
-        f.visititems(visit)
-        if "ball" in f:
-            attrs["ball"] = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in f["ball"].attrs.items()}
-        dofs = [s.decode() if isinstance(s, bytes) else s for s in f["joints/names"][:]]
-        links = [s.decode() if isinstance(s, bytes) else s for s in f["links/names"][:]]
+def _read_open(path: Path, f: h5py.File) -> RunLog:
+    if f.attrs.get("format") != FORMAT:
+        raise UserError(f"{path} is not a scan2sim run log (no format={FORMAT!r} attribute)")
+    attrs = {}
+    for k, v in f.attrs.items():
+        if isinstance(v, bytes):
+            v = v.decode()
+        if k in ("controller", "scene", "physics"):
+            v = json.loads(v)
+        elif isinstance(v, np.generic):
+            v = v.item()
+        attrs[k] = v
+    n = int(attrs["n_complete"])
+    data: dict[str, np.ndarray] = {}
+
+    def visit(name, obj):
+        if isinstance(obj, h5py.Dataset) and not name.endswith("names"):
+            data[name] = obj[:n]
+
+    f.visititems(visit)
+    if "ball" in f:
+        attrs["ball"] = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in f["ball"].attrs.items()}
+    dofs = [s.decode() if isinstance(s, bytes) else s for s in f["joints/names"][:]]
+    links = [s.decode() if isinstance(s, bytes) else s for s in f["links/names"][:]]
     return RunLog(path, attrs, data, dofs, links)

@@ -10,11 +10,20 @@ from pathlib import Path
 import pytest
 
 from conftest import NMF
+from scan2sim.errors import UserError
 from scan2sim.headless.log import read_log
 
 DATA = NMF
 SDF = DATA / "sdf" / "neuromechfly_noLimits.sdf"
 pytestmark = pytest.mark.skipif(not SDF.exists(), reason="NeuroMechFly data not present")
+
+
+def _steps(log: Path) -> int:
+    """Complete steps so far; 0 while the writer is mid-flush (HDF5 has no concurrent reads)."""
+    try:
+        return read_log(log).n_steps
+    except UserError:
+        return 0
 
 
 def test_sigkill_leaves_readable_log(tmp_path):
@@ -26,7 +35,7 @@ def test_sigkill_leaves_readable_log(tmp_path):
     try:
         deadline = time.time() + 120
         while time.time() < deadline:
-            if out.exists() and read_log(out).n_steps > 30:
+            if out.exists() and _steps(out) > 30:
                 break
             assert proc.poll() is None, "the run ended before it could be killed"
             time.sleep(0.2)

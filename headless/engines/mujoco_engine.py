@@ -84,7 +84,11 @@ class MuJoCoEngine:
             self.m = self.spec.compile()
         except Exception as e:
             raise UserError(f"MuJoCo cannot compile model {self.source.given} with its scene ({e})") from None
-        self.d = mujoco.MjData(self.m)
+        self.d = d = mujoco.MjData(self.m)
+        # MjData's fixed-size arrays, fetched once: each attribute access builds a new view
+        # (about a microsecond), and observe() needs a dozen per step.
+        self._qpos, self._qvel, self._xpos, self._xquat, self._xipos = d.qpos, d.qvel, d.xpos, d.xquat, d.xipos
+        self._qfrc_applied, self._qfrc_actuator = d.qfrc_applied, d.qfrc_actuator
 
     def _index(self):
         m, model = self.m, self.source.model
@@ -115,7 +119,8 @@ class MuJoCoEngine:
         else:
             self.link_names = [n for n in bodies if n and not n.startswith("scan2sim_")]
         self._body = np.array([bodies[n] for n in self.link_names], dtype=int)
-        self._row = {b: k for k, b in enumerate(self._body)}
+        self._row = np.full(m.nbody, -1, dtype=int)
+        self._row[self._body] = np.arange(len(self._body))
         fly = [b for n, b in bodies.items() if n and not n.startswith("scan2sim_")]
         self._fly_bodies = np.array(fly, dtype=int)
         self.total_mass = float(m.body_mass[self._fly_bodies].sum() / self.u.mass)
@@ -130,7 +135,8 @@ class MuJoCoEngine:
         self._locked = np.array([n in locked for n in names], dtype=bool)
         eqs = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_EQUALITY, i): i for i in range(m.neq)}
         self._eq = np.array([eqs.get(f"scan2sim_pd_{n}", -1) for n in names], dtype=int)
-        self._eq_col = {int(e): k for k, e in enumerate(self._eq) if e >= 0}
+        self._eq_col = np.full(max(m.neq, 1), -1, dtype=int)
+        self._eq_col[self._eq[self._eq >= 0]] = np.flatnonzero(self._eq >= 0)
         self._target = np.zeros(len(names))
         self._stiff = np.zeros(len(names))
         self._damp = np.zeros(len(names))
@@ -337,10 +343,9 @@ class MuJoCoEngine:
 
     # -- observation -------------------------------------------------------------------------------------
     def _com(self) -> np.ndarray:
-        m, d = self.m, self.d
         b = self._fly_bodies
-        w = m.body_mass[b]
-        return (w[:, None] * d.xipos[b]).sum(0) / max(w.sum(), 1e-300) / self.u.length
+        w = self.m.body_mass[b]
+        return w @ self._xipos[b] / max(w.sum(), 1e-300) / self.u.length
 
     def link_points(self, names):
         ids = [mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_BODY, n) for n in names]
@@ -348,41 +353,37 @@ class MuJoCoEngine:
 
     def observe(self) -> Observation:
         m, d, u = self.m, self.d, self.u
-        q = d.qpos[self._qadr] / self._pos_scale
-        qd = d.qvel[self._vadr] / self._pos_scale
-        tau = d.qfrc_applied[self._vadr] + d.qfrc_actuator[self._vadr]
-        rows = np.flatnonzero(d.efc_type == int(mujoco.mjtConstraint.mjCNSTR_EQUALITY))
-        for r in rows:
-            k = self._eq_col.get(int(d.efc_id[r]))
-            if k is not None:
-                tau[k] += d.efc_force[r]  # a joint equality's Jacobian is +1 on its DoF
+        q = self._qpos[self._qadr] / self._pos_scale
+        qd = self._qvel[self._vadr] / self._pos_scale
+        tau = self._qfrc_applied[self._vadr] + self._qfrc_actuator[self._vadr]
+        rows = np.flatnonzero(d.efc_type[:d.nefc] == int(mujoco.mjtConstraint.mjCNSTR_EQUALITY))
+        cols = self._eq_col[d.efc_id[rows]]
+        np.add.at(tau, cols[cols >= 0], d.efc_force[rows[cols >= 0]])  # a joint equality's Jacobian: +1 on its DoF
         tau = tau / self._force_scale
-        n = len(self.link_names)
-        fn, ff, pt, w = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n)
-        f6 = np.zeros(6)
-        for i in range(d.ncon):
-            c = d.contact[i]
-            b1, b2 = m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2]
-            r1, r2 = self._row.get(b1), self._row.get(b2)
-            if r1 is None and r2 is None:
-                continue
-            mujoco.mj_contactForce(m, d, i, f6)
-            frame = c.frame.reshape(3, 3)
-            normal, friction = f6[0] * frame[0], f6[1] * frame[1] + f6[2] * frame[2]
+        acc = np.zeros((len(self.link_names), 10))
+        """Per link: normal force (3), friction force (3), normal-weighted point (3), weight."""
+        if d.ncon:
+            con = d.contact
+            r1 = self._row[m.geom_bodyid[con.geom1[:d.ncon]]]
+            r2 = self._row[m.geom_bodyid[con.geom2[:d.ncon]]]
+            mine = np.flatnonzero((r1 >= 0) | (r2 >= 0))
+            f6 = np.zeros((len(mine), 6))
+            for k, i in enumerate(mine):
+                mujoco.mj_contactForce(m, d, int(i), f6[k])
+            frame = con.frame[mine].reshape(-1, 3, 3)
+            vals = np.hstack([f6[:, :1] * frame[:, 0], f6[:, 1:2] * frame[:, 1] + f6[:, 2:3] * frame[:, 2],
+                              f6[:, :1] * con.pos[mine], f6[:, :1]])
             # The contact force acts on geom2 along the normal (geom1 -> geom2), on geom1 opposite.
-            for row, sign in ((r2, 1.0), (r1, -1.0)):
-                if row is None:
-                    continue
-                fn[row] += sign * normal
-                ff[row] += sign * friction
-                pt[row] += f6[0] * c.pos
-                w[row] += f6[0]
+            for row, sign in ((r2[mine], 1.0), (r1[mine], -1.0)):
+                on = row >= 0
+                np.add.at(acc, row[on], vals[on] * np.r_[[sign] * 6, 1.0, 1.0, 1.0, 1.0])
+        fn, ff, pt, w = acc[:, 0:3], acc[:, 3:6], acc[:, 6:9], acc[:, 9]
         with np.errstate(invalid="ignore", divide="ignore"):
             pt = np.where(w[:, None] > 0, pt / w[:, None], np.nan)
-        obs = Observation(self.time, q, qd, tau, d.xpos[self._body] / u.length, d.xquat[self._body].copy(),
+        obs = Observation(self.time, q, qd, tau, self._xpos[self._body] / u.length, self._xquat[self._body],
                           fn / u.force, ff / u.force, pt / u.length, self._com())
         if self._ball_jnt is not None:
-            obs.ball_rotation = np.array([d.qpos[m.jnt_qposadr[j]] for j in self._ball_jnt])
+            obs.ball_rotation = self._qpos[m.jnt_qposadr[self._ball_jnt]]
             vel = np.zeros(6)
             mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, self._ball_body, vel, 0)
             obs.ball_angular_velocity = vel[:3].copy()
