@@ -31,7 +31,9 @@ def _simulate_args(p: argparse.ArgumentParser):
     p.add_argument("--erp", type=float, help="PyBullet error reduction parameter")
     p.add_argument("--cfm", type=float, help="PyBullet global constraint force mixing")
     p.add_argument("--contact-erp", type=float, help="PyBullet contact ERP")
-    p.add_argument("--contact-softness", type=float, help="MuJoCo contact time constant (s)")
+    p.add_argument("--contact-softness", type=float, help="MuJoCo contact time constant (s; default 2 timesteps)")
+    p.add_argument("--armature", type=float,
+                   help="MuJoCo hinge armature, kg m² (default 5e-2 x mass x extent²; 0 for none)")
     p.add_argument("--scene", choices=("flat", "tethered", "treadmill"), default="flat")
     p.add_argument("--friction", type=float, default=1.0, help="ground sliding friction")
     p.add_argument("--ball-radius", type=float, help="m (default 4.98e-3, NeuroMechFly's)")
@@ -82,7 +84,8 @@ def simulate_spec(a) -> dict:
     if a.free_tether:
         scene["hold_tether"] = False
     physics = {"timestep": a.timestep, "solver_iterations": a.solver_iterations, "erp": a.erp, "cfm": a.cfm,
-               "contact_erp": a.contact_erp, "contact_softness": a.contact_softness}
+               "contact_erp": a.contact_erp, "contact_softness": a.contact_softness,
+               "armature": a.armature}
     return {"model": a.model, "out": a.out, "engine": a.engine, "units": a.units,
             "allow_outside_paths": a.allow_outside_paths, "duration": a.duration, "untether": a.untether,
             "flush_interval": a.flush_interval, "scene": scene, "physics": physics, "controller": controller,
