@@ -236,17 +236,19 @@ def stage_command(job_file: Path, stage: str, stage_dir: Path, frames: list[int]
     return cmd
 
 
-def run_command(cmd: list[str]) -> int:
+def run_command(cmd: list[str], env: dict | None = None) -> int:
     """One stage in its own process (also what a Dask worker runs)."""
-    return subprocess.run(cmd).returncode
+    return subprocess.run(cmd, env=env).returncode
 
 
 def _dispatch(cmds: list[list[str]], executor: str) -> None:
     """Run the frame chunks: each is its own Blender process, started from threads here (a
     process pool would re-import bpy in every child), or from Dask workers."""
     if executor == "local":
+        # Mesa's software rasteriser starts a thread per core in every process: share the cores out.
+        env = {"LP_NUM_THREADS": str(max(1, (os.cpu_count() or 1) // len(cmds))), **os.environ}
         with ThreadPoolExecutor(len(cmds)) as pool:
-            codes = dict(enumerate(pool.map(run_command, cmds)))
+            codes = dict(enumerate(pool.map(lambda c: run_command(c, env), cmds)))
     else:
         from .executors import make_executor
         ex = make_executor(executor, len(cmds))

@@ -4,6 +4,8 @@ benchmark draw, so a picture can be checked against where things must be."""
 
 from __future__ import annotations
 
+import struct
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -90,6 +92,10 @@ class Scenario:
     contact_point: tuple = (0.006, -0.0095, 0.0)
     big_force: tuple = (0.0, 0.0, 0.5)
     small_force: tuple = (0.0, 0.0, 1e-6)
+    friction: tuple = (0.0, 0.0, 0.0)
+    """Friction force with the big normal force."""
+    torque: float = 0.0
+    """On the leg's hinge, every step."""
     com: tuple = (-0.004, -0.012, 0.014)
     body_start: tuple = (0.0, 0.0, 0.015)
     body_shift: float = 0.006
@@ -106,13 +112,14 @@ class Scenario:
         return self.big_force if frame == 0 else self.small_force
 
 
-def write_scenario(folder: str | Path, frames: int = 2) -> Scenario:
-    """model.json of two_box_model() and run.h5 with `frames` output frames at 30 fps."""
+def write_scenario(folder: str | Path, frames: int = 2, **truth) -> Scenario:
+    """model.json of two_box_model() and run.h5 with `frames` output frames at 30 fps;
+    `truth` overrides Scenario fields (friction, torque, ...)."""
     folder = Path(folder)
     model = two_box_model()
     model_dir = folder / "model"
     write_model_json(model, model_dir)
-    sc = Scenario(model_dir, folder / "run.h5", frames=frames)
+    sc = Scenario(model_dir, folder / "run.h5", frames=frames, **truth)
     leg_offset = np.asarray(model.link("leg").pose.xyz)
     steps = []
     n = (frames - 1) * sc.steps_per_frame + 1
@@ -123,7 +130,79 @@ def write_scenario(folder: str | Path, frames: int = 2) -> Scenario:
         shift = body - np.asarray(sc.body_start)
         point = np.asarray(sc.contact_point) + shift
         steps.append(Step(t, {"body": (body, (1, 0, 0, 0)), "leg": (body + leg_offset, (1, 0, 0, 0))},
-                          {sc.contact_link: (point, sc.force(frame), (0.0, 0.0, 0.0))},
-                          tuple(np.asarray(sc.com) + shift)))
+                          {sc.contact_link: (point, sc.force(frame), sc.friction if frame == 0 else (0.0, 0.0, 0.0))},
+                          tuple(np.asarray(sc.com) + shift), sc.torque))
     write_log(sc.log, model, steps, model_file=str(model_dir))
     return sc
+
+
+# -- checking pictures ------------------------------------------------------------------------------------
+
+
+def _hue(rgb: np.ndarray) -> np.ndarray:
+    """HSV hue in degrees of (..., 3) RGB in 0..1."""
+    r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
+    mx, mn = rgb.max(-1), rgb.min(-1)
+    d = np.where(mx > mn, mx - mn, 1.0)
+    h = np.where(mx == r, (g - b) / d % 6, np.where(mx == g, (b - r) / d + 2, (r - g) / d + 4))
+    return np.where(mx > mn, 60.0 * h, 0.0)
+
+
+def read_png(path) -> np.ndarray:
+    """(H, W, 3|4) uint8 of an 8-bit, non-interlaced RGB(A) PNG, decoded here (not by Blender)."""
+    data = Path(path).read_bytes()
+    if data[:8] != b"\x89PNG\r\n\x1a\n":
+        raise ValueError(f"{path} is not a PNG file")
+    pos, idat, ihdr = 8, b"", None
+    while pos < len(data):
+        n, kind = struct.unpack(">I4s", data[pos:pos + 8])
+        body = data[pos + 8:pos + 8 + n]
+        if kind == b"IHDR":
+            ihdr = struct.unpack(">IIBBBBB", body)
+        elif kind == b"IDAT":
+            idat += body
+        pos += 12 + n
+    w, h, depth, ctype, _, _, interlace = ihdr
+    if depth != 8 or ctype not in (2, 6) or interlace:
+        raise ValueError(f"{path}: only 8-bit, non-interlaced RGB(A) PNGs are read here")
+    c = 3 if ctype == 2 else 4
+    raw = np.frombuffer(zlib.decompress(idat), dtype=np.uint8).reshape(h, 1 + w * c)
+    out = np.zeros((h, w * c), dtype=np.int32)
+    for y in range(h):
+        f, line = raw[y, 0], raw[y, 1:].astype(np.int32)
+        up = out[y - 1] if y else np.zeros(w * c, dtype=np.int32)
+        if f == 0:
+            out[y] = line
+        elif f == 1:
+            row = line.copy()
+            for x in range(c, w * c):
+                row[x] = (row[x] + row[x - c]) & 255
+            out[y] = row
+        elif f == 2:
+            out[y] = (line + up) & 255
+        elif f == 3:
+            row = line.copy()
+            for x in range(w * c):
+                left = row[x - c] if x >= c else 0
+                row[x] = (row[x] + (left + up[x]) // 2) & 255
+            out[y] = row
+        else:
+            row = line.copy()
+            for x in range(w * c):
+                a = row[x - c] if x >= c else 0
+                b, cc = up[x], (up[x - c] if x >= c else 0)
+                p = a + b - cc
+                pa, pb, pc = abs(p - a), abs(p - b), abs(p - cc)
+                pred = a if pa <= pb and pa <= pc else (b if pb <= pc else cc)
+                row[x] = (row[x] + pred) & 255
+            out[y] = row
+    return out.reshape(h, w, c).astype(np.uint8)
+
+
+def hue_mask(img: np.ndarray, lo: float, hi: float, min_sat: float = 0.45, min_val: float = 0.25) -> np.ndarray:
+    """Pixels whose hue (degrees) lies in [lo, hi], saturated and bright enough."""
+    rgb = img[..., :3].astype(float) / 255
+    mx, mn = rgb.max(-1), rgb.min(-1)
+    sat = np.where(mx > 0, (mx - mn) / np.maximum(mx, 1e-9), 0)
+    hsv_h = _hue(rgb)
+    return (hsv_h >= lo) & (hsv_h <= hi) & (sat >= min_sat) & (mx >= min_val)

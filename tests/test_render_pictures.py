@@ -3,12 +3,9 @@
 of mass, rendered at 320x240 with Workbench, then the PNG pixels are compared
 with where those points project through the render's own camera."""
 
-import colorsys
 import os
-import struct
 import subprocess
 import sys
-import zlib
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +17,7 @@ from bpy_extras.object_utils import world_to_camera_view  # noqa: E402
 from mathutils import Vector  # noqa: E402
 
 from scan2sim.headless import render  # noqa: E402
-from scan2sim.headless.render_synthetic import write_scenario  # noqa: E402
+from scan2sim.headless.render_synthetic import hue_mask, read_png, write_scenario  # noqa: E402
 
 pytestmark = pytest.mark.blender
 
@@ -28,66 +25,6 @@ RENDER_PY = Path(render.__file__).resolve()
 W, H = 320, 240
 ARROW_SCALE = 0.02  # m/N: the 0.5 N force draws a 10 mm arrow
 THRESHOLD = 0.01  # N
-
-
-def read_png(path) -> np.ndarray:
-    """(H, W, 3|4) uint8 of an 8-bit, non-interlaced RGB(A) PNG, decoded here (not by Blender)."""
-    data = Path(path).read_bytes()
-    assert data[:8] == b"\x89PNG\r\n\x1a\n"
-    pos, idat, ihdr = 8, b"", None
-    while pos < len(data):
-        n, kind = struct.unpack(">I4s", data[pos:pos + 8])
-        body = data[pos + 8:pos + 8 + n]
-        if kind == b"IHDR":
-            ihdr = struct.unpack(">IIBBBBB", body)
-        elif kind == b"IDAT":
-            idat += body
-        pos += 12 + n
-    w, h, depth, ctype, _, _, interlace = ihdr
-    assert depth == 8 and ctype in (2, 6) and interlace == 0
-    c = 3 if ctype == 2 else 4
-    raw = np.frombuffer(zlib.decompress(idat), dtype=np.uint8).reshape(h, 1 + w * c)
-    out = np.zeros((h, w * c), dtype=np.int32)
-    for y in range(h):
-        f, line = raw[y, 0], raw[y, 1:].astype(np.int32)
-        up = out[y - 1] if y else np.zeros(w * c, dtype=np.int32)
-        if f == 0:
-            out[y] = line
-        elif f == 1:
-            row = line.copy()
-            for x in range(c, w * c):
-                row[x] = (row[x] + row[x - c]) & 255
-            out[y] = row
-        elif f == 2:
-            out[y] = (line + up) & 255
-        elif f == 3:
-            row = line.copy()
-            for x in range(w * c):
-                left = row[x - c] if x >= c else 0
-                row[x] = (row[x] + (left + up[x]) // 2) & 255
-            out[y] = row
-        else:
-            row = line.copy()
-            for x in range(w * c):
-                a = row[x - c] if x >= c else 0
-                b, cc = up[x], (up[x - c] if x >= c else 0)
-                p = a + b - cc
-                pa, pb, pc = abs(p - a), abs(p - b), abs(p - cc)
-                pred = a if pa <= pb and pa <= pc else (b if pb <= pc else cc)
-                row[x] = (row[x] + pred) & 255
-            out[y] = row
-    return out.reshape(h, w, c).astype(np.uint8)
-
-
-def hue_mask(img: np.ndarray, lo: float, hi: float, min_sat: float = 0.45, min_val: float = 0.25) -> np.ndarray:
-    """Pixels whose hue (degrees) lies in [lo, hi], saturated and bright enough."""
-    rgb = img[..., :3].astype(float) / 255
-    mx, mn = rgb.max(-1), rgb.min(-1)
-    sat = np.where(mx > 0, (mx - mn) / np.maximum(mx, 1e-9), 0)
-    hsv_h = np.zeros(mx.shape)
-    flat = rgb.reshape(-1, 3)
-    hsv_h.flat[:] = [colorsys.rgb_to_hsv(*p)[0] * 360 for p in flat]
-    return (hsv_h >= lo) & (hsv_h <= hi) & (sat >= min_sat) & (mx >= min_val)
 
 
 def arrow_pixels(img):  # arrow colour (0.95, 0.30, 0.02): orange
