@@ -149,11 +149,12 @@ def test_mujoco_ball_turns_the_way_a_force_pushes_it():
         assert np.abs(rot[[0, 2]]).max() < 1e-3 * rot[1], engine
 
 
-def test_mujoco_untethered_replay_carries_its_weight_on_flat_ground(tmp_path):
+@pytest.mark.parametrize("untether", [True, False], ids=["untethered", "free-planar-tether"])
+def test_mujoco_replay_carries_its_weight_on_flat_ground(tmp_path, untether):
     # Diverged at ~6 ms while MuJoCo's 20 ms contacts let the fly sink and the PD was an
     # explicit torque fighting the contacts and the soft (5 % leaking) locks.
     pytest.importorskip("scan2sim.exporters.mjcf")
-    log = replay(tmp_path, "mujoco", scene="flat", duration=0.2, untether=True)
+    log = replay(tmp_path, "mujoco", scene="flat", duration=0.2, untether=untether)
     assert log.attrs["status"] == "finished"
     assert abs(weight_fraction(log) - 1) < 0.1
     assert tracking_rms(log) < 0.06
