@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import os
 import resource
+import subprocess
 import sys
 import tempfile
 import time
@@ -94,23 +95,21 @@ def ab_per_frame(prep, frames: list[int], out: Path, repeats: int) -> dict[str, 
 
 
 def job_walls(log, model, tmp: Path, frames: int, threads: str | None) -> dict[int, float]:
-    """Whole-job wall time with 1 and 2 workers (interleaved, best of two); `threads` sets the
-    software rasteriser's threads per process (LP_NUM_THREADS), None leaves Mesa's default (all cores)."""
-    saved = os.environ.get("LP_NUM_THREADS")
+    """Wall time of the whole command (`render.py ... --workers N`, a fresh process each time)
+    with 1 and 2 workers, interleaved, best of two. `threads` sets Mesa's software rasteriser
+    threads per process (LP_NUM_THREADS); None leaves the job's default (all cores for one
+    process, the cores shared out between workers)."""
+    env = dict(os.environ)
+    env.pop("LP_NUM_THREADS", None)
     if threads is not None:
-        os.environ["LP_NUM_THREADS"] = threads
+        env["LP_NUM_THREADS"] = threads
     walls: dict[int, float] = {}
-    try:
-        for workers in (1, 2, 1, 2):
-            job = _job(log, model, tmp / f"w{workers}", True, frames, workers)
-            t0 = time.perf_counter()
-            render.execute(job)
-            walls[workers] = min(walls.get(workers, float("inf")), time.perf_counter() - t0)
-    finally:
-        if saved is None:
-            os.environ.pop("LP_NUM_THREADS", None)
-        else:
-            os.environ["LP_NUM_THREADS"] = saved
+    for workers in (1, 2, 1, 2):
+        cmd = [sys.executable, render.__file__, str(log), "--model", str(model), "--out", str(tmp / f"w{workers}"),
+               "--frames", f"1:{frames}", "--no-video", "--quiet", "--workers", str(workers)]
+        t0 = time.perf_counter()
+        subprocess.run(cmd, env=env, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        walls[workers] = min(walls.get(workers, float("inf")), time.perf_counter() - t0)
     return walls
 
 
@@ -142,7 +141,7 @@ def main() -> int:
         print(f"overlay overhead: {100 * (on / off - 1):+.1f} % (target <= 20 %)")
         for threads in (None, "1"):
             walls = job_walls(log, model, tmp, args.frames, threads)
-            label = "Mesa default threads" if threads is None else f"LP_NUM_THREADS={threads}"
+            label = "default threads" if threads is None else f"LP_NUM_THREADS={threads}"
             print(f"whole job ({label}), {args.frames} frames: 1 worker {walls[1]:.1f} s, "
                   f"2 workers {walls[2]:.1f} s, speed-up x{walls[1] / walls[2]:.2f} (target >= 1.7)")
         self_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
