@@ -124,7 +124,7 @@ def build(job: Job) -> Prepared:
     fresh_file()
     scene = bpy.context.scene
     scene.name = "scan2sim"
-    with quiet_stdout(job.progress):
+    with quiet_stdout():
         arm = build_scene(model)
     for ob in arm.children_recursive:
         if ob.scan2sim.role == "COLLISION":
@@ -173,7 +173,7 @@ def render_frames(frames: list[int], out_dir: str | Path, progress: bool = True,
         scene.frame_set(f)
         path = out_dir / FRAME_NAME.format(f)
         scene.render.filepath = str(path)
-        with quiet_stdout(progress):
+        with quiet_stdout():
             bpy.ops.render.render(write_still=True)
         if not path.is_file():
             raise UserError(f"Blender did not write frame {f} to {path}")
@@ -204,7 +204,7 @@ def assemble_video(frame_paths: list[Path], video: str | Path, fps: float, progr
     scene.render.filepath = str(video)
     scene.render.use_file_extension = False
     window_scene = bpy.context.window.scene if bpy.context.window else None
-    with quiet_stdout(progress):
+    with quiet_stdout():
         bpy.ops.render.render(animation=True, scene=scene.name)
     if window_scene is not None:
         bpy.context.window.scene = window_scene

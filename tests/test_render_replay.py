@@ -179,3 +179,37 @@ def test_two_workers_give_the_frames_and_video_of_one(tmp_path):
         assert (one / name).read_bytes() == (two / name).read_bytes()
     clip = bpy.data.movieclips.load(str(two / "run.mp4"))
     assert clip.frame_duration == 4
+
+
+DASK_SCRIPT = """
+import sys
+from distributed import LocalCluster
+from scan2sim.headless import render
+
+if __name__ == "__main__":
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        address = cluster.scheduler_address.replace("tcp://", "dask://")
+        sys.exit(render.main(sys.argv[1:] + ["--workers", "2", "--executor", address]))
+"""
+
+
+def test_dask_workers_from_a_python_without_bpy(tmp_path):
+    """The simulators' Python (SCAN2SIM_SIM_PYTHON, with dask but no bpy) runs the job on a local
+    Dask cluster; its workers start this Blender Python for the frames."""
+    import os
+    import subprocess
+    import sys
+    sim = os.environ.get("SCAN2SIM_SIM_PYTHON")
+    if not sim or subprocess.run([sim, "-c", "import distributed, scan2sim"], capture_output=True).returncode:
+        pytest.skip("needs SCAN2SIM_SIM_PYTHON, a Python with dask.distributed and scan2sim")
+    sc = write_scenario(tmp_path, frames=4)
+    script = tmp_path / "dask_job.py"
+    script.write_text(DASK_SCRIPT)
+    one, dask = tmp_path / "one", tmp_path / "dask"
+    assert render.main(_argv(sc, one)) == 0
+    env = {**os.environ, "SCAN2SIM_BLENDER_PYTHON": sys.executable}
+    r = subprocess.run([sim, str(script), *_argv(sc, dask)], env=env, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert _frames(dask) == _frames(one) and len(_frames(one)) == 4
+    for name in _frames(one):
+        assert (one / name).read_bytes() == (dask / name).read_bytes()
