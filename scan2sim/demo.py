@@ -71,7 +71,7 @@ def run(args) -> int:
     if not args.no_render:
         _stage("7/7 render the walk in Blender with force arrows, centre of mass and support polygon", [
             "render", str(run_h5), "--model", str(model), "--out", str(out / "frames"),
-            "--resolution", args.resolution, "--video", str(out / "walk.mp4")], times)
+            "--resolution", args.resolution, "--camera", "follow", "--video", str(out / "walk.mp4")], times)
 
     total = sum(t for _, t in times)
     print(f"\n== done in {total:.0f} s")
