@@ -138,6 +138,7 @@ def _run(cfg, source, engine) -> RunResult:
                     ctrl.state_widths())
     writer = LogWriter(cfg.out, header, flush_every=max(1, int(round(cfg.flush_interval / dt)))) if cfg.log else None
     hold: Action | None = None
+    last_names = None
     bar = tqdm(total=round(duration, 6), unit="sim s", disable=not cfg.progress, leave=False,
                bar_format="{l_bar}{bar}| {n:.3f}/{total:.3f} sim s [{elapsed}<{remaining}{postfix}]")
     t0 = wallclock.perf_counter()
@@ -155,7 +156,10 @@ def _run(cfg, source, engine) -> RunResult:
                               PYBULLET_KP, PYBULLET_KD, DEFAULT_MAX_TORQUE)
                 if free:
                     engine.set_torques(engine.columns(free), np.zeros(len(free)))
-            apply(hold)
+            names = (tuple(action.position_names), tuple(action.torque_names))
+            if names != last_names:  # motor targets persist in both engines: re-send the hold only when needed
+                apply(hold)
+                last_names = names
             apply(action)
             engine.step()
             obs = engine.observe()

@@ -123,6 +123,12 @@ class PyBulletEngine:
             d = pb.getDynamicsInfo(b, i, physicsClientId=c)
             locals_[i] = (d[3], d[4])
         self._base_inertial = locals_[-1]
+        # One getLinkStates call per observation serves the link frames and the centre of mass.
+        self._state_idx = sorted({i for i in self._link_idx if i >= 0} | {i for i, _ in self._mass_idx if i >= 0})
+        at = {i: k for k, i in enumerate(self._state_idx)}
+        self._frame_rows = np.array([at.get(i, -1) for i in self._link_idx], dtype=int)
+        self._mass_rows = np.array([at.get(i, -1) for i, _ in self._mass_idx], dtype=int)
+        self._mass_w = np.array([m for _, m in self._mass_idx])
 
     def _disable_default_motors(self):
         n = pb.getNumJoints(self.body, physicsClientId=self.c)
@@ -294,13 +300,29 @@ class PyBulletEngine:
         return self._link_frames([self._link_index[n] for n in names])[0]
 
     def _com(self) -> np.ndarray:
-        acc = np.zeros(3)
-        idx = [i for i, _ in self._mass_idx if i >= 0]
-        states = dict(zip(idx, pb.getLinkStates(self.body, idx, computeForwardKinematics=1, physicsClientId=self.c)))
-        for i, m in self._mass_idx:
-            p = pb.getBasePositionAndOrientation(self.body, physicsClientId=self.c)[0] if i < 0 else states[i][0]
-            acc += m * np.asarray(p)
-        return acc / max(self.total_mass, 1e-300) / self.u.length
+        return self._kinematics()[2]
+
+    def _kinematics(self):
+        """(link frame positions, quaternions w x y z) of the logged links and the centre
+        of mass, SI, from one getLinkStates call."""
+        c, L = self.c, self.u.length
+        states = pb.getLinkStates(self.body, self._state_idx, computeForwardKinematics=1, physicsClientId=c) \
+            if self._state_idx else []
+        com_pos = np.array([s[0] for s in states]).reshape(-1, 3)
+        frame_pos = np.array([s[4] for s in states]).reshape(-1, 3)
+        frame_orn = np.array([s[5] for s in states]).reshape(-1, 4)
+        base_p, base_o = pb.getBasePositionAndOrientation(self.body, physicsClientId=c)
+        rows = self._frame_rows
+        pos = np.where(rows[:, None] >= 0, frame_pos[np.maximum(rows, 0)] if len(frame_pos) else 0.0, 0.0)
+        orn = np.where(rows[:, None] >= 0, frame_orn[np.maximum(rows, 0)] if len(frame_orn) else 0.0, 0.0)
+        if (rows < 0).any():
+            p, o = pb.multiplyTransforms(base_p, base_o, *pb.invertTransform(*self._base_inertial))
+            pos[rows < 0], orn[rows < 0] = p, o
+        mrows = self._mass_rows
+        mass_pos = np.where(mrows[:, None] >= 0, com_pos[np.maximum(mrows, 0)] if len(com_pos) else 0.0,
+                            np.asarray(base_p))
+        com = self._mass_w @ mass_pos / max(self.total_mass, 1e-300)
+        return pos / L, orn[:, [3, 0, 1, 2]], com / L
 
     def observe(self) -> Observation:
         c, b, u = self.c, self.body, self.u
@@ -308,7 +330,7 @@ class PyBulletEngine:
         q = np.array([s[0] for s in states]) / self._dof_pos_scale
         qd = np.array([s[1] for s in states]) / self._dof_pos_scale
         tau = np.array([s[3] for s in states]) / self._dof_force_scale
-        pos, quat = self._link_frames(self._link_idx)
+        pos, quat, com = self._kinematics()
         n = len(self.link_names)
         fn, ff, pt, w = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n)
         for cp in pb.getContactPoints(bodyA=b, physicsClientId=c):
@@ -324,7 +346,7 @@ class PyBulletEngine:
                 w[row] += cp[9]
         with np.errstate(invalid="ignore", divide="ignore"):
             pt = np.where(w[:, None] > 0, pt / w[:, None], np.nan)
-        obs = Observation(self.time, q, qd, tau, pos, quat, fn / u.force, ff / u.force, pt / u.length, self._com())
+        obs = Observation(self.time, q, qd, tau, pos, quat, fn / u.force, ff / u.force, pt / u.length, com)
         if self.ball_body is not None:
             bs = pb.getJointStates(self.ball_body, [0, 1, 2], physicsClientId=c)
             obs.ball_rotation = np.array([s[0] for s in bs])
