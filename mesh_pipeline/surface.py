@@ -49,8 +49,12 @@ def _vtk_mc(block: np.ndarray, level: float, threads: int = 1) -> tuple[np.ndarr
     from vtkmodules.vtkCommonDataModel import vtkImageData
     from vtkmodules.vtkFiltersCore import vtkFlyingEdges3D
     smp = vtkSMPTools()
-    smp.SetBackend("STDThread")
-    smp.Initialize(max(1, threads))
+    # A forked worker must not touch a thread pool its parent started: run it sequentially.
+    if threads <= 1:
+        smp.SetBackend("Sequential")
+    else:
+        smp.SetBackend("STDThread")
+        smp.Initialize(threads)
     # Flying edges reads integer voxels as they are: a uint8 mask needs no float copy.
     if block.dtype == bool:
         block = block.view(np.uint8)

@@ -1,0 +1,85 @@
+"""NeuroMechFly round trip: the 65 published segments (or --parts) voxelized at the
+published voxel size into one label volume, meshed back per label (clean, repair,
+no decimation) and compared with the originals: Hausdorff (voxels), volume, watertight.
+
+    python bench/bench_mesh_nmf.py                      # all 65, Lewiner
+    python bench/bench_mesh_nmf.py --backend vtk
+    python bench/bench_mesh_nmf.py --parts RFCoxa,RFFemur,Head
+
+Prints one row per part, the worst figures, the time of each stage and the peak
+resident memory (getrusage: the largest of this process and of its workers)."""
+
+from __future__ import annotations
+
+import argparse
+import resource
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+NMF = ROOT.parent / "shared" / "data" / "neuromechfly"
+VOXEL = 3.27683e-6
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--parts", help="comma-separated link names (default: every segment)")
+    ap.add_argument("--backend", default="lewiner", choices=("lewiner", "vtk"))
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--data", default=str(NMF), help="the NeuroMechFly data folder")
+    args = ap.parse_args(argv)
+    from scan2sim.exporters.sdf import read_sdf
+    from scan2sim.exporters.units import MM_G
+    from scan2sim.mesh_pipeline import surface
+    from scan2sim.mesh_pipeline.pipeline import MeshOptions, finish_parts
+    from scan2sim.mesh_pipeline.voxelize import compare_parts, model_meshes, voxelize_parts
+
+    data = Path(args.data)
+    model = read_sdf(data / "sdf" / "neuromechfly_noLimits.sdf", units=MM_G, model_dir=data)
+    meshes = model_meshes(model, args.parts.split(",") if args.parts else None)
+    times = {}
+    t = time.perf_counter()
+    vol = voxelize_parts(meshes, VOXEL)
+    times["voxelize"] = time.perf_counter() - t
+    t = time.perf_counter()
+    parts = surface.part_surfaces(None, vol.labels, vol.names, vol.spacing, args.workers, backend=args.backend)
+    for m in parts.values():
+        m.apply_translation(vol.origin)
+    times[f"surfaces ({args.backend})"] = time.perf_counter() - t
+    t = time.perf_counter()
+    opts = MeshOptions(keep_components=0, decimate_ratio=None, workers=args.workers, error_samples=50)
+    done = {name: mesh for name, (mesh, *_rest) in finish_parts(parts, opts).items()}
+    times["clean + repair"] = time.perf_counter() - t
+    t = time.perf_counter()
+    rows = compare_parts(meshes, done, vol)
+    times["compare"] = time.perf_counter() - t
+
+    print(f"{len(meshes)} parts, label volume {vol.labels.shape} (z, y, x) at {VOXEL * 1e6:g} um, "
+          f"{vol.labels.nbytes / 1e9:.2f} GB, backend {args.backend}")
+    print(f"{'part':<11} {'faces':>8} {'closed in':>9} {'holes':>5} {'4+edges':>7} {'wt out':>6} "
+          f"{'vol/orig':>8} {'vol/held':>8} {'given':>6} {'H vox':>6} {'H all':>6} {'mean':>6} {'gwn':>5}")
+    for c in rows:
+        r = c.inside
+        print(f"{c.name:<11} {c.faces:>8} {'yes' if r.closed else 'no':>9} {r.boundary_edges:>5} "
+              f"{r.nonmanifold_edges:>7} {'yes' if c.watertight else 'NO':>6} {c.volume_ratio:>8.4f} "
+              f"{c.held_ratio:>8.4f} {r.given / r.voxels:>6.3f} {c.hausdorff:>6.2f} {c.hausdorff_all:>6.2f} "
+              f"{c.mean:>6.3f} {r.winding_fallback:>5}")
+    ok = [c for c in rows if c.watertight and c.hausdorff <= 2 and abs(c.held_ratio - 1) <= 0.03]
+    print(f"closed published meshes: {sum(c.inside.closed for c in rows)} of {len(rows)}")
+    print(f"watertight out: {sum(c.watertight for c in rows)} of {len(rows)}; "
+          f"Hausdorff <= 2 voxels: {sum(c.hausdorff <= 2 for c in rows)}; "
+          f"volume within 3 % of the original: {sum(abs(c.volume_ratio - 1) <= 0.03 for c in rows)}, "
+          f"of what the label volume holds: {sum(abs(c.held_ratio - 1) <= 0.03 for c in rows)}; all three: {len(ok)}")
+    print(f"worst: Hausdorff {max(c.hausdorff for c in rows):.2f} voxels "
+          f"({max(rows, key=lambda c: c.hausdorff).name}), with hidden surface {max(c.hausdorff_all for c in rows):.2f}; "
+          f"volume/original {min(c.volume_ratio for c in rows):.4f}..{max(c.volume_ratio for c in rows):.4f}, "
+          f"volume/held {min(c.held_ratio for c in rows):.4f}..{max(c.held_ratio for c in rows):.4f}")
+    peak = max(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)
+    print("time: " + ", ".join(f"{k} {v:.1f} s" for k, v in times.items())
+          + f"; total {sum(times.values()):.1f} s; peak RSS {peak / 1e6:.2f} GB")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
