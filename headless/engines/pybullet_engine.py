@@ -296,6 +296,10 @@ class PyBulletEngine:
             pos[k], quat[k] = p, _xyzw_to_wxyz(o)
         return pos / self.u.length, quat
 
+    def _row_of(self, links: np.ndarray) -> np.ndarray:
+        """Log rows of PyBullet link indices (-1 base, -2 none); -1 where not logged."""
+        return np.array([self._row.get(int(i), -1) if i > -2 else -1 for i in links], dtype=int)
+
     def link_points(self, names: list[str]) -> np.ndarray:
         return self._link_frames([self._link_index[n] for n in names])[0]
 
@@ -331,19 +335,26 @@ class PyBulletEngine:
         qd = np.array([s[1] for s in states]) / self._dof_pos_scale
         tau = np.array([s[3] for s in states]) / self._dof_force_scale
         pos, quat, com = self._kinematics()
-        n = len(self.link_names)
-        fn, ff, pt, w = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n)
-        for cp in pb.getContactPoints(bodyA=b, physicsClientId=c):
-            for link, sign, at in ((cp[3], 1.0, cp[5]), (cp[4] if cp[2] == b else None, -1.0, cp[6])):
-                row = self._row.get(link) if link is not None else None
-                if row is None:
-                    continue
-                normal = sign * cp[9] * np.asarray(cp[7])
-                fric = sign * (cp[10] * np.asarray(cp[11]) + cp[12] * np.asarray(cp[13]))
-                fn[row] += normal
-                ff[row] += fric
-                pt[row] += cp[9] * np.asarray(at)
-                w[row] += cp[9]
+        acc = np.zeros((len(self.link_names), 10))
+        """Per link: normal force (3), friction force (3), normal-weighted point (3), weight."""
+        cps = pb.getContactPoints(bodyA=b, physicsClientId=c)
+        if cps:
+            # cp: 2 body B, 3 link A, 4 link B, 5/6 points on A/B, 7 normal (B -> A), 9 normal force,
+            # 10/11 and 12/13 lateral friction forces and directions; forces act on A.
+            link_a = np.array([cp[3] for cp in cps])
+            link_b = np.array([cp[4] if cp[2] == b else -2 for cp in cps])
+            f = np.array([cp[9] for cp in cps])[:, None]
+            force = f * np.array([cp[7] for cp in cps])
+            fric = (np.array([cp[10] for cp in cps])[:, None] * np.array([cp[11] for cp in cps])
+                    + np.array([cp[12] for cp in cps])[:, None] * np.array([cp[13] for cp in cps]))
+            for links, sign, at in ((link_a, 1.0, 5), (link_b, -1.0, 6)):
+                rows = self._row_of(links)
+                on = rows >= 0
+                if on.any():
+                    points = np.array([cp[at] for cp in cps])
+                    vals = np.hstack([sign * force, sign * fric, f * points, f])
+                    np.add.at(acc, rows[on], vals[on])
+        fn, ff, pt, w = acc[:, 0:3], acc[:, 3:6], acc[:, 6:9], acc[:, 9]
         with np.errstate(invalid="ignore", divide="ignore"):
             pt = np.where(w[:, None] > 0, pt / w[:, None], np.nan)
         obs = Observation(self.time, q, qd, tau, pos, quat, fn / u.force, ff / u.force, pt / u.length, com)
