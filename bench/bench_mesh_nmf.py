@@ -58,17 +58,21 @@ def main(argv=None) -> int:
     print(f"{len(meshes)} parts, label volume {vol.labels.shape} (z, y, x) at {VOXEL * 1e6:g} um, "
           f"{vol.labels.nbytes / 1e9:.2f} GB, backend {args.backend}")
     print(f"{'part':<11} {'faces':>8} {'closed in':>9} {'holes':>5} {'4+edges':>7} {'wt out':>6} "
-          f"{'vol/orig':>8} {'vol/held':>8} {'given':>6} {'H vox':>6} {'H all':>6} {'mean':>6} {'gwn':>5}")
+          f"{'vol/orig':>8} {'vol/held':>8} {'given':>6} {'H vox':>6} {'H back':>6} {'>2 vox':>7} {'H all':>6} "
+          f"{'mean':>6} {'gwn':>5}")
     for c in rows:
         r = c.inside
         print(f"{c.name:<11} {c.faces:>8} {'yes' if r.closed else 'no':>9} {r.boundary_edges:>5} "
               f"{r.nonmanifold_edges:>7} {'yes' if c.watertight else 'NO':>6} {c.volume_ratio:>8.4f} "
-              f"{c.held_ratio:>8.4f} {r.given / r.voxels:>6.3f} {c.hausdorff:>6.2f} {c.hausdorff_all:>6.2f} "
+              f"{c.held_ratio:>8.4f} {r.given / r.voxels:>6.3f} {c.hausdorff:>6.2f} {c.hausdorff_back:>6.2f} "
+              f"{c.far_fraction:>7.2%} {c.hausdorff_all:>6.2f} "
               f"{c.mean:>6.3f} {r.winding_fallback:>5}")
     ok = [c for c in rows if c.watertight and c.hausdorff <= 2 and abs(c.held_ratio - 1) <= 0.03]
     print(f"closed published meshes: {sum(c.inside.closed for c in rows)} of {len(rows)}")
     print(f"watertight out: {sum(c.watertight for c in rows)} of {len(rows)}; "
-          f"Hausdorff <= 2 voxels: {sum(c.hausdorff <= 2 for c in rows)}; "
+          f"Hausdorff <= 2 voxels: {sum(c.hausdorff <= 2 for c in rows)} (recovered -> original: "
+          f"{sum(c.hausdorff_back <= 2 for c in rows)}; original -> recovered for 99.9 % of samples: "
+          f"{sum(c.far_fraction <= 1e-3 for c in rows)}); "
           f"volume within 3 % of the original: {sum(abs(c.volume_ratio - 1) <= 0.03 for c in rows)}, "
           f"of what the label volume holds: {sum(abs(c.held_ratio - 1) <= 0.03 for c in rows)}; all three: {len(ok)}")
     print(f"worst: Hausdorff {max(c.hausdorff for c in rows):.2f} voxels "

@@ -261,6 +261,10 @@ class PartComparison:
     """The same over the whole surface, hidden parts included (voxels)."""
     mean: float
     """Mean distance both ways (voxels)."""
+    hausdorff_back: float
+    """Largest distance (voxels) from the recovered surface, shared faces left out, to the original."""
+    far_fraction: float
+    """Share of the original's unhidden surface samples more than 2 voxels from the recovered surface."""
     inside: InsideReport
 
 
@@ -270,11 +274,15 @@ def _dense_points(mesh: trimesh.Trimesh, h: float, per_voxel2: float, seed: int)
 
 
 def _distances(a_pts: np.ndarray, b: trimesh.Trimesh, h: float) -> np.ndarray:
-    """Distance from points to surface `b`, from above: nearest of b's vertices,
-    face centres and area samples (about 0.25 voxel apart), an upper bound of the
-    point-to-surface distance that is at most that spacing too large."""
+    """Distance from points to surface `b`: the nearest of b's vertices, face centres
+    and area samples (about 0.25 voxel apart), then the exact point-to-triangle
+    distance for the points farther than one voxel, where the maximum is decided."""
     from scipy.spatial import cKDTree
     d, _ = cKDTree(_dense_points(b, h, 16.0, 1)).query(a_pts, workers=-1)
+    far = np.nonzero(d > h)[0]
+    if len(far):
+        _, exact, _ = trimesh.proximity.closest_point(b, a_pts[far])
+        d[far] = np.minimum(d[far], exact)
     return d
 
 
@@ -309,7 +317,8 @@ def compare_parts(originals: dict[str, trimesh.Trimesh], recovered: dict[str, tr
             name, len(rec.faces), bool(rec.is_watertight), rec.volume / v0,
             rec.volume / (v0 * rep.labelled / rep.voxels),
             float(max(da[~hidden_a].max(initial=0), db[~hidden_b].max(initial=0))),
-            float(max(da.max(), db.max())), float(np.concatenate([da, db]).mean()), rep))
+            float(max(da.max(), db.max())), float(np.concatenate([da, db]).mean()),
+            float(db[~hidden_b].max(initial=0)), float(np.mean(da[~hidden_a] > 2.0)), rep))
     return out
 
 
