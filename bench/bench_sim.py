@@ -108,7 +108,8 @@ def overhead(engine_name: str, steps: int, reps: int, tmp: Path) -> None:
 
 def main(argv=None):
     p = argparse.ArgumentParser()
-    p.add_argument("--engines", nargs="+", default=["pybullet", "mujoco"], choices=("pybullet", "mujoco"))
+    p.add_argument("--engines", nargs="*", default=["pybullet", "mujoco"], choices=("pybullet", "mujoco"),
+                   help="engines for the overhead part (none: sweep only)")
     p.add_argument("--steps", type=int, default=400)
     p.add_argument("--reps", type=int, default=5)
     p.add_argument("--runs", type=int, default=4)
