@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import multiprocessing
-from typing import Callable, Iterable, Iterator
+from typing import Callable, Iterator
 
 from scan2sim.errors import UserError
 

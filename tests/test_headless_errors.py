@@ -1,9 +1,5 @@
 """Bad input gets one clear UserError and exit 2; a diverging run stops and keeps its log."""
 
-import subprocess
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 

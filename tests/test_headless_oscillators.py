@@ -1,7 +1,6 @@
 """A tripod network of phase oscillators driving Ekeberg muscles walks NeuroMechFly
 forward on the treadmill, in PyBullet and in MuJoCo."""
 
-from pathlib import Path
 
 import numpy as np
 import pytest

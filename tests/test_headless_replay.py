@@ -1,7 +1,6 @@
 """Kinematic replay of real fly walking on NeuroMechFly (read from its SDF) on the
 spherical treadmill, in PyBullet and, through MJCF, in MuJoCo."""
 
-from pathlib import Path
 
 import numpy as np
 import pytest

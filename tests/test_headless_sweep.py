@@ -1,7 +1,6 @@
 """Sweeps: local processes and a Dask cluster give the same logs; finished runs are skipped."""
 
 import csv
-from pathlib import Path
 
 import numpy as np
 import pytest

@@ -140,7 +140,7 @@ class PyBulletEngine:
         """Place the body at `start_q`, then add the ground or the ball under the legs
         (`stance_q`: postures over a replay, to find where the tarsi reach)."""
         self.reset(start_q)
-        scene, c, L = self.scene, self.c, self.u.length
+        scene, c = self.scene, self.c
         contact = set(scene.contact_links) if scene.contact_links is not None else None
         if contact is not None:
             for name, i in self._link_index.items():
