@@ -9,7 +9,7 @@
    first and last, the 1-process run between, the mean of the two 2-process runs).
 
     /work/venv/bin/python bench/bench_sim.py [--engines pybullet mujoco] [--steps 400] [--reps 5]
-                                             [--runs 4] [--run-duration 0.25] [--sweep-engine pybullet]
+                                             [--runs 4] [--run-duration 0.5] [--sweep-engine pybullet]
                                              [--no-sweep]
 """
 
@@ -113,7 +113,7 @@ def main(argv=None):
     p.add_argument("--steps", type=int, default=400)
     p.add_argument("--reps", type=int, default=5)
     p.add_argument("--runs", type=int, default=4)
-    p.add_argument("--run-duration", type=float, default=0.25, help="simulated s per sweep run")
+    p.add_argument("--run-duration", type=float, default=0.5, help="simulated s per sweep run")
     p.add_argument("--sweep-engine", default="pybullet", choices=("pybullet", "mujoco"))
     p.add_argument("--no-sweep", action="store_true")
     a = p.parse_args(argv)
