@@ -258,7 +258,7 @@ class PartComparison:
     hausdorff: float
     """Symmetric Hausdorff distance (voxels) over the surface not hidden inside a neighbour."""
     hausdorff_all: float
-    """The same over the whole surface, hidden parts included (voxels)."""
+    """The same over the whole surface, hidden parts included (voxels; an upper bound there)."""
     mean: float
     """Mean distance both ways (voxels)."""
     hausdorff_back: float
@@ -273,16 +273,18 @@ def _dense_points(mesh: trimesh.Trimesh, h: float, per_voxel2: float, seed: int)
     return np.concatenate([mesh.vertices, mesh.triangles_center, trimesh.sample.sample_surface(mesh, n, seed=seed)[0]])
 
 
-def _distances(a_pts: np.ndarray, b: trimesh.Trimesh, h: float) -> np.ndarray:
-    """Distance from points to surface `b`: the nearest of b's vertices, face centres
-    and area samples (about 0.25 voxel apart), then the exact point-to-triangle
-    distance for the points farther than one voxel, where the maximum is decided."""
+def _distances(a_pts: np.ndarray, b: trimesh.Trimesh, h: float, refine: np.ndarray) -> np.ndarray:
+    """Distance from points to surface `b`, from above: the nearest of b's vertices,
+    face centres and area samples (about 0.25 voxel apart); for the points that are
+    then over 2 voxels away (where the 2-voxel verdict is decided) and `refine`
+    the exact point-to-triangle distance, in batches to bound trimesh's memory."""
     from scipy.spatial import cKDTree
     d, _ = cKDTree(_dense_points(b, h, 16.0, 1)).query(a_pts, workers=-1)
-    far = np.nonzero(d > h)[0]
-    if len(far):
-        _, exact, _ = trimesh.proximity.closest_point(b, a_pts[far])
-        d[far] = np.minimum(d[far], exact)
+    far = np.nonzero((d > 2 * h) & refine)[0]
+    for s in range(0, len(far), 256):
+        sel = far[s:s + 256]
+        _, exact, _ = trimesh.proximity.closest_point(b, a_pts[sel])
+        d[sel] = np.minimum(d[sel], exact)
     return d
 
 
@@ -301,7 +303,6 @@ def compare_parts(originals: dict[str, trimesh.Trimesh], recovered: dict[str, tr
         k = ids[name]
         a = _dense_points(orig, h, 2.0, 2)
         b = _dense_points(rec, h, 2.0, 3)
-        da, db = _distances(a, rec, h) / h, _distances(b, orig, h) / h
         ia = np.clip(np.round((a - origin) / h).astype(int)[:, ::-1], 0, np.array(volume.labels.shape) - 1)
         lab_a = volume.labels[tuple(ia.T)]
         hidden_a = (lab_a != 0) & (lab_a != k)
@@ -311,6 +312,7 @@ def compare_parts(originals: dict[str, trimesh.Trimesh], recovered: dict[str, tr
             ib = np.clip(np.round((b - origin) / h + off).astype(int)[:, ::-1], 0, np.array(volume.labels.shape) - 1)
             lab_b = volume.labels[tuple(ib.T)]
             hidden_b |= (lab_b != 0) & (lab_b != k)
+        da, db = _distances(a, rec, h, ~hidden_a) / h, _distances(b, orig, h, ~hidden_b) / h
         rep = volume.reports[name]
         v0 = orig.volume
         out.append(PartComparison(
