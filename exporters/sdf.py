@@ -21,7 +21,7 @@ from .model import (WORLD, Box, Capsule, Collision, Cylinder, Dof, Inertial, Mat
 from .sidecar import read_muscles_sidecar
 from .transforms import Pose
 from .units import SI, Units, from_units
-from .xmlsafe import local, parse_numbers, parse_xml
+from .xmlsafe import FileReader, local, parse_numbers, parse_xml
 
 SDF_VERSION = "1.8"
 UNLIMITED = 1e16
@@ -172,16 +172,7 @@ def write_sdf(model: Model, path: str | Path, units: Units = SI, flavor: str = "
 # --- reading -----------------------------------------------------------------------------------------------
 
 
-class _Reader:
-    def __init__(self, path: Path, model_dir: Path, allow_outside: bool):
-        self.path = path
-        self.source = str(path)
-        self.file_dir = path.parent
-        self.model_dir = model_dir
-        self.allow_outside = allow_outside
-
-    def fail(self, where: str, message: str):
-        raise ModelError([(where, message)], source=self.source)
+class _Reader(FileReader):
 
     def floats(self, el, n: int | None, where: str) -> list[float]:
         try:

@@ -24,7 +24,7 @@ from .model import (WORLD, Box, Capsule, Collision, Cylinder, Dof, Inertial, Mat
 from .sidecar import read_muscles_sidecar
 from .transforms import Pose
 from .units import SI, Units, from_units
-from .xmlsafe import local, parse_numbers, parse_xml
+from .xmlsafe import FileReader, local, parse_numbers, parse_xml
 
 UNSET = 1e16
 """Written where URDF demands a number the Model does not have (effort and velocity
@@ -211,17 +211,10 @@ def write_urdf(model: Model, path: str | Path, units: Units = SI) -> Path:
 # --- reading -----------------------------------------------------------------------------------------------
 
 
-class _Reader:
+class _Reader(FileReader):
     def __init__(self, path: Path, model_dir: Path, allow_outside: bool):
-        self.path = path
-        self.source = str(path)
-        self.file_dir = path.parent
-        self.model_dir = model_dir
-        self.allow_outside = allow_outside
+        super().__init__(path, model_dir, allow_outside)
         self.materials: dict[str, tuple[float, ...]] = {}
-
-    def fail(self, where: str, message: str):
-        raise ModelError([(where, message)], source=self.source)
 
     def floats(self, el, attr: str, n: int, where: str, default=None) -> tuple[float, ...] | None:
         text = el.get(attr) if el is not None else None

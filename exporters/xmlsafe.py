@@ -64,3 +64,18 @@ def parse_numbers(text: str | None, counts: int | tuple[int, ...] | None, label:
     if not all(math.isfinite(v) for v in vals):
         raise ValueError(f"{shown} holds a non-finite number")
     return vals
+
+
+class FileReader:
+    """What every model-file reader keeps: where the file is, the folder its mesh
+    paths must stay in, and one way to fail with the file's name in front."""
+
+    def __init__(self, path: Path, model_dir: Path, allow_outside: bool):
+        self.path = path
+        self.source = str(path)
+        self.file_dir = path.parent
+        self.model_dir = model_dir
+        self.allow_outside = allow_outside
+
+    def fail(self, where: str, message: str):
+        raise ModelError([(where, message)], source=self.source)
