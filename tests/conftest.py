@@ -28,3 +28,20 @@ def nmf_model():
     from scan2sim.exporters.sdf import read_sdf
     from scan2sim.exporters.units import MM_G
     return read_sdf(NMF_SDF, units=MM_G, model_dir=NMF)
+
+
+@pytest.fixture(scope="module")
+def addon():
+    """The add-on registered in the running bpy (tests that use it importorskip bpy)."""
+    pytest.importorskip("bpy")
+    from scan2sim.blender_addon import addon as mod
+    mod.register("scan2sim_test")
+    yield mod
+    mod.unregister()
+
+
+@pytest.fixture
+def empty(addon):
+    import bpy
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    return bpy.context

@@ -26,20 +26,6 @@ pytestmark = pytest.mark.blender
 TESTS = Path(__file__).parent
 
 
-@pytest.fixture(scope="module")
-def addon():
-    from scan2sim.blender_addon import addon as mod
-    mod.register("scan2sim_test")
-    yield mod
-    mod.unregister()
-
-
-@pytest.fixture
-def empty(addon):
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    return bpy.context
-
-
 def reference_python() -> str:
     """A Python with mujoco and pybullet (Blender's has neither)."""
     exe = os.environ.get("SCAN2SIM_REFERENCE_PYTHON")

@@ -16,14 +16,6 @@ from scan2sim.exporters.units import MM_G  # noqa: E402
 pytestmark = [pytest.mark.blender, pytest.mark.slow]
 
 
-@pytest.fixture(scope="module")
-def addon():
-    from scan2sim.blender_addon import addon as mod
-    mod.register("scan2sim_test_nmf")
-    yield mod
-    mod.unregister()
-
-
 def test_neuromechfly_sdf_round_trips_through_blender(addon, tmp_path):
     if not NMF_SDF.exists():
         pytest.skip(f"NeuroMechFly data not found at {NMF}")

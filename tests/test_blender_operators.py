@@ -16,20 +16,6 @@ from scan2sim.exporters.formats import read_model  # noqa: E402
 pytestmark = pytest.mark.blender
 
 
-@pytest.fixture(scope="module")
-def addon():
-    from scan2sim.blender_addon import addon as mod
-    mod.register("scan2sim_test")
-    yield mod
-    mod.unregister()
-
-
-@pytest.fixture
-def empty(addon):
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    return bpy.context
-
-
 def bug_rig():
     """A body with a left and a right leg across the x = 0 plane; legs point along +y."""
     box_mesh("Body", (0.03, 0.03, 0.03), (0.0, 0.0, 0.0))

@@ -26,20 +26,6 @@ from scan2sim.exporters.model_json import read_model_json, write_model_json  # n
 pytestmark = pytest.mark.blender
 
 
-@pytest.fixture(scope="module")
-def addon():
-    from scan2sim.blender_addon import addon as mod
-    mod.register("scan2sim_test")
-    yield mod
-    mod.unregister()
-
-
-@pytest.fixture
-def empty(addon):
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    return bpy.context
-
-
 @pytest.fixture
 def pipeline_python(monkeypatch):
     """The configured scan2sim Python (mesh pipeline and simulators), as a user sets it."""
