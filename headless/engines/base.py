@@ -68,3 +68,19 @@ def ball_centre_under(tips: np.ndarray, radius: float, percentile: float = 5.0) 
         raise UserError(f"the legs span more than the ball (radius {radius} m); give a larger --ball-radius")
     heights = tips[inside, 2] - np.sqrt(radius ** 2 - d2[inside])
     return np.array([xy[0], xy[1], float(np.percentile(heights, percentile))])
+
+
+def place_ball(engine, ball, postures: list[dict[str, float]]) -> np.ndarray:
+    """Where the treadmill ball goes (model frame, SI): where the scene says, or
+    under the leg tips over the given postures (see ball_centre_under)."""
+    if ball.position is not None:
+        return np.asarray(ball.position, dtype=float)
+    from ..legs import leg_tips
+    tips = list(leg_tips(engine.link_names).values())
+    if not tips:
+        raise UserError("cannot place the ball under the legs: no tarsal links found by name; give --ball-position")
+    points = []
+    for q in postures:
+        engine.reset(q)
+        points.append(engine.link_points(tips))
+    return ball_centre_under(np.asarray(points), ball.radius, ball.press)

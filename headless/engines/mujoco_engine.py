@@ -17,7 +17,7 @@ from scan2sim.exporters.units import gravity
 
 from ..scene import Physics, Scene
 from ..source import ModelSource
-from .base import Observation, ball_centre_under
+from .base import Observation, place_ball
 
 BODY_TYPE, BODY_AFFINITY = 2, 1
 SCENE_TYPE, SCENE_AFFINITY = 1, 2
@@ -172,19 +172,7 @@ class MuJoCoEngine:
         world = self.spec.worldbody
         if scene.ball is not None:
             ball = scene.ball
-            if ball.position is not None:
-                centre = np.asarray(ball.position, dtype=float)
-            else:
-                from ..legs import leg_tips
-                tips = list(leg_tips(self.link_names).values())
-                if not tips:
-                    raise UserError("cannot place the ball under the legs: no tarsal links found by name; "
-                                    "give --ball-position")
-                pts = []
-                for q in stance_q or [start_q]:
-                    self.reset(q)
-                    pts.append(self.link_points(tips))
-                centre = ball_centre_under(np.asarray(pts), ball.radius, ball.press)
+            centre = place_ball(self, ball, stance_q or [start_q])
             body = world.add_body(name="scan2sim_ball", pos=centre * L)
             r, mass = ball.radius * L, ball.mass * self.u.mass
             _centred_inertial(body, mass, 0.4 * mass * r * r)

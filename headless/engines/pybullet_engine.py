@@ -12,7 +12,7 @@ from scan2sim.exporters.units import gravity
 
 from ..scene import Physics, Scene
 from ..source import ModelSource
-from .base import Observation, ball_centre_under
+from .base import Observation, place_ball
 
 SPHERE_HINGES = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 
@@ -173,24 +173,9 @@ class PyBulletEngine:
         pb.changeDynamics(self.ground, -1, lateralFriction=self.scene.friction, physicsClientId=c)
         self.ground_height = z
 
-    def tip_positions(self, postures: list[dict[str, float]], links: list[str]) -> np.ndarray:
-        out = []
-        for q in postures:
-            self.reset(q)
-            out.append(self.link_points(links))
-        return np.asarray(out)
-
     def _add_ball(self, stance_q):
-        from ..legs import leg_tips
         ball, c, u = self.scene.ball, self.c, self.u
-        if ball.position is not None:
-            centre = np.asarray(ball.position, dtype=float)
-        else:
-            tips = list(leg_tips(self.link_names).values())
-            if not tips:
-                raise UserError("cannot place the ball under the legs: no tarsal links found by name; "
-                                "give --ball-position")
-            centre = ball_centre_under(self.tip_positions(stance_q or [self.start_q], tips), ball.radius, ball.press)
+        centre = place_ball(self, ball, stance_q or [self.start_q])
         L = u.length
         r = ball.radius * L
         sphere = pb.createCollisionShape(pb.GEOM_SPHERE, radius=r, physicsClientId=c)
