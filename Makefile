@@ -1,5 +1,5 @@
 # The two things a new user runs (see README): `make demo` and `make test`.
-.PHONY: setup demo test test-fast bench
+.PHONY: setup demo test test-fast
 
 setup:
 	bash tools/setup.sh
@@ -18,6 +18,3 @@ test: setup
 
 test-fast: setup
 	HYPOTHESIS_PROFILE=dev .venv/bin/python -m pytest -q -m "not slow"
-
-bench: setup
-	.venv/bin/python bench/run_all.py
