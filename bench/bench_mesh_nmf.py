@@ -28,6 +28,8 @@ def main(argv=None) -> int:
     ap.add_argument("--backend", default="lewiner", choices=("lewiner", "vtk"))
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--data", default=str(NMF), help="the NeuroMechFly data folder")
+    ap.add_argument("--sampled", action="store_true",
+                    help="distances from dense samples only (upper bounds, no exact point-to-triangle pass)")
     args = ap.parse_args(argv)
     from scan2sim.exporters.sdf import read_sdf
     from scan2sim.exporters.units import MM_G
@@ -52,11 +54,12 @@ def main(argv=None) -> int:
     done = {name: mesh for name, (mesh, *_rest) in finish_parts(parts, opts).items()}
     times["clean + repair"] = time.perf_counter() - t
     t = time.perf_counter()
-    rows = compare_parts(meshes, done, vol)
+    rows = compare_parts(meshes, done, vol, exact=not args.sampled)
     times["compare"] = time.perf_counter() - t
 
     print(f"{len(meshes)} parts, label volume {vol.labels.shape} (z, y, x) at {VOXEL * 1e6:g} um, "
-          f"{vol.labels.nbytes / 1e9:.2f} GB, backend {args.backend}")
+          f"{vol.labels.nbytes / 1e9:.2f} GB, backend {args.backend}"
+          + (", distances: sampled upper bounds" if args.sampled else ""))
     print(f"{'part':<11} {'faces':>8} {'closed in':>9} {'holes':>5} {'4+edges':>7} {'wt out':>6} "
           f"{'vol/orig':>8} {'vol/held':>8} {'given':>6} {'H vox':>6} {'H back':>6} {'>2 vox':>7} {'H all':>6} "
           f"{'mean':>6} {'gwn':>5}")

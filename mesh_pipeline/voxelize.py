@@ -289,11 +289,13 @@ def _distances(a_pts: np.ndarray, b: trimesh.Trimesh, h: float, refine: np.ndarr
 
 
 def compare_parts(originals: dict[str, trimesh.Trimesh], recovered: dict[str, trimesh.Trimesh],
-                  volume: LabelVolume) -> list[PartComparison]:
+                  volume: LabelVolume, exact: bool = True) -> list[PartComparison]:
     """Hausdorff and volume of every recovered part against its original. Surface
     of an original that lies in voxels given to another part (overlapping meshes)
     cannot come back from one label volume; `hausdorff` leaves it out, and the
-    faces a recovered part shares with a neighbour, `hausdorff_all` keeps both."""
+    faces a recovered part shares with a neighbour, `hausdorff_all` keeps both.
+    `exact` False keeps the sampled upper bounds everywhere (much faster where
+    much of a surface is far from the other)."""
     h = volume.spacing[0]
     origin = np.asarray(volume.origin)
     ids = {v: k for k, v in volume.names.items()}
@@ -312,7 +314,8 @@ def compare_parts(originals: dict[str, trimesh.Trimesh], recovered: dict[str, tr
             ib = np.clip(np.round((b - origin) / h + off).astype(int)[:, ::-1], 0, np.array(volume.labels.shape) - 1)
             lab_b = volume.labels[tuple(ib.T)]
             hidden_b |= (lab_b != 0) & (lab_b != k)
-        da, db = _distances(a, rec, h, ~hidden_a) / h, _distances(b, orig, h, ~hidden_b) / h
+        da = _distances(a, rec, h, ~hidden_a & exact) / h
+        db = _distances(b, orig, h, ~hidden_b & exact) / h
         rep = volume.reports[name]
         v0 = orig.volume
         out.append(PartComparison(
