@@ -28,6 +28,8 @@ def main(argv=None) -> int:
     ap.add_argument("--backend", default="lewiner", choices=("lewiner", "vtk"))
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--data", default=str(NMF), help="the NeuroMechFly data folder")
+    ap.add_argument("--volumes-only", action="store_true",
+                    help="skip the Hausdorff comparison: watertight and volumes only")
     ap.add_argument("--sampled", action="store_true",
                     help="distances from dense samples only (upper bounds, no exact point-to-triangle pass)")
     args = ap.parse_args(argv)
@@ -53,6 +55,17 @@ def main(argv=None) -> int:
     opts = MeshOptions(keep_components=0, decimate_ratio=None, workers=args.workers, error_samples=50)
     done = {name: mesh for name, (mesh, *_rest) in finish_parts(parts, opts).items()}
     times["clean + repair"] = time.perf_counter() - t
+    if args.volumes_only:
+        print(f"{'part':<11} {'faces':>8} {'closed in':>9} {'holes':>5} {'4+edges':>7} {'wt out':>6} "
+              f"{'vol/orig':>8} {'vol/held':>8} {'given':>6}")
+        for name, m in done.items():
+            r = vol.reports[name]
+            v0 = meshes[name].volume
+            print(f"{name:<11} {len(m.faces):>8} {'yes' if r.closed else 'no':>9} {r.boundary_edges:>5} "
+                  f"{r.nonmanifold_edges:>7} {'yes' if m.is_watertight else 'NO':>6} {m.volume / v0:>8.4f} "
+                  f"{m.volume / (v0 * r.labelled / r.voxels):>8.4f} {r.given / r.voxels:>6.3f}")
+        print("time: " + ", ".join(f"{k} {v:.1f} s" for k, v in times.items()))
+        return 0
     t = time.perf_counter()
     rows = compare_parts(meshes, done, vol, exact=not args.sampled)
     times["compare"] = time.perf_counter() - t
