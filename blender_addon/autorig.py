@@ -9,7 +9,6 @@ from __future__ import annotations
 import tempfile
 from pathlib import Path
 
-import bpy
 import mathutils
 import numpy as np
 
@@ -19,7 +18,7 @@ from scan2sim.exporters.model_json import read_model_json
 from . import props
 from .external import run_job
 from .frames import matrix_np
-from .meshio import mesh_arrays, transform, write_stl
+from .meshio import evaluated_arrays, transform, write_stl
 from .scene import bone_parent_matrix, build_scene
 
 AUTO_VOXEL_FRACTION = 0.004
@@ -31,11 +30,7 @@ def world_parts(obs, folder: Path, depsgraph) -> tuple[dict[str, str], float]:
     paths, lo, hi = {}, np.full(3, np.inf), np.full(3, -np.inf)
     for k, ob in enumerate(obs):
         ob_eval = ob.evaluated_get(depsgraph)
-        me = ob_eval.to_mesh()
-        try:
-            verts, tris = mesh_arrays(me)
-        finally:
-            ob_eval.to_mesh_clear()
+        verts, tris = evaluated_arrays(ob_eval)
         world = transform(verts, matrix_np(ob_eval.matrix_world))
         if len(world):
             lo, hi = np.minimum(lo, world.min(0)), np.maximum(hi, world.max(0))

@@ -17,7 +17,7 @@ from scan2sim.exporters.model import ModelError
 
 from .frames import matrix_np
 from .gather import MESH_TYPES, GatherSettings, bone_frames, bones_in_order, gather_model, owning_bone, rig_objects
-from .meshio import is_watertight, mesh_arrays
+from .meshio import evaluated_arrays, is_watertight
 from .props import link_name
 
 SYMMETRY_TOLERANCE = 0.02
@@ -161,11 +161,7 @@ def check_rig(arm, depsgraph=None) -> list[Issue]:
             if ob.scan2sim.shape != "MESH":
                 continue
             ob_eval = ob.evaluated_get(depsgraph)
-            me = ob_eval.to_mesh()
-            try:
-                _, tris = mesh_arrays(me)
-            finally:
-                ob_eval.to_mesh_clear()
+            _, tris = evaluated_arrays(ob_eval)
             if not is_watertight(tris):
                 used_for_mass = p.mass_mode != "EXPLICIT" and ob.scan2sim.role != "COLLISION"
                 out.append(Issue("ERROR" if used_for_mass else "WARNING",

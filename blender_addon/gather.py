@@ -19,7 +19,7 @@ from scan2sim.exporters.transforms import Pose
 
 from . import hulls
 from .frames import matrix_np, orthonormal, quat_matrix
-from .meshio import mesh_arrays, transform, write_stl
+from .meshio import evaluated_arrays, transform, write_stl
 from .props import link_name
 
 MESH_TYPES = {"MESH", "CURVE", "SURFACE", "META", "FONT"}
@@ -118,11 +118,7 @@ def rest_world(arm, arm_eval, bone, ob_eval) -> np.ndarray:
 
 def evaluated_part(ob, ob_eval, to_link: np.ndarray) -> Part:
     p = ob.scan2sim
-    me = ob_eval.to_mesh()
-    try:
-        verts, tris = mesh_arrays(me)
-    finally:
-        ob_eval.to_mesh_clear()
+    verts, tris = evaluated_arrays(ob_eval)
     mat = ob.active_material
     material = (Material(mat.get("scan2sim_name", mat.name), tuple(float(c) for c in mat.diffuse_color))
                 if mat is not None else None)

@@ -51,6 +51,16 @@ def mesh_arrays(me: bpy.types.Mesh) -> tuple[np.ndarray, np.ndarray]:
     return verts.reshape(-1, 3).astype(float), tris.reshape(-1, 3).astype(np.int64)
 
 
+def evaluated_arrays(ob_eval) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (object space) and triangles of an evaluated object, via a temporary
+    mesh that is freed again (the user's data is never touched)."""
+    me = ob_eval.to_mesh()
+    try:
+        return mesh_arrays(me)
+    finally:
+        ob_eval.to_mesh_clear()
+
+
 def transform(verts: np.ndarray, matrix: np.ndarray) -> np.ndarray:
     m = np.asarray(matrix, dtype=float)
     return verts @ m[:3, :3].T + m[:3, 3]

@@ -18,7 +18,7 @@ from .check import _mirror_name, check_scene, mirror_pairs
 from .frames import matrix_np, quat_matrix
 from .gather import bone_frames, rig_objects
 from .limits import sync_limits
-from .meshio import load_mesh_file, mesh_arrays, new_mesh_data
+from .meshio import evaluated_arrays, load_mesh_file, new_mesh_data
 from .scene import bone_parent_matrix, build_scene
 
 MESH_EXTENSIONS = (".stl", ".obj", ".ply")
@@ -396,11 +396,7 @@ def _bone_volumes(context, arm, bones) -> dict[str, float]:
             if ob.scan2sim.role == "COLLISION":
                 continue
             ob_eval = ob.evaluated_get(dg)
-            me = ob_eval.to_mesh()
-            try:
-                v, t = mesh_arrays(me)
-            finally:
-                ob_eval.to_mesh_clear()
+            v, t = evaluated_arrays(ob_eval)
             m = matrix_np(ob_eval.matrix_world)
             vol += abs(trimesh.Trimesh(v, t, process=False).volume * np.linalg.det(m[:3, :3]))
         out[b.name] = vol

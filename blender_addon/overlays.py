@@ -441,7 +441,7 @@ def stance_feet(ctx: _Ctx, groups: dict[str, list[str]]) -> list[np.ndarray]:
 
 def support_polygon(ctx: _Ctx, groups: dict[str, list[str]] | None) -> list:
     """The convex hull of the stance feet on the ground, green while the CoM projects inside it."""
-    from .replay import set_keys, set_vector_keys
+    from .replay import set_vector_keys
     st = ctx.options.support
     if groups is None:
         groups = {n: [n] for n in ctx.log.link_names}

@@ -19,7 +19,7 @@ import numpy as np
 from scan2sim.errors import UserError
 
 from . import overlays, props
-from .frames import matrix_np, quat_matrix
+from .frames import matrix_np
 
 COLLECTION_SUFFIX = " replay"
 QUAT_TOL = 1e-3
