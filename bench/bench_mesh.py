@@ -14,7 +14,17 @@ stitched; baseline: one skimage call on the whole volume), and VTK flying edges
 (one multi-threaded call, on the float field and on the uint8 mask) compared with
 it (vertex set, face count, volume, Hausdorff); clean; decimation to 1 %
 (fast-simplification) and repair (pymeshfix). The total is our chain from the
-TIFF folder to the repaired 1 % mesh."""
+TIFF folder to the repaired 1 % mesh.
+
+The binned route (--bin N, default 2; run first, so its peak is its own) streams
+the TIFF folder, thresholds at full resolution and counts inside voxels per N^3
+block, cleans the binned mask and meshes the counts at level N^3/2, then
+decimates to N^2 % (about the full-resolution 1 % face count) and repairs. Its
+baselines: the whole volume read, thresholded and block-summed by numpy; scipy's
+fill-holes + label on the binned mask; one skimage call on the counts. Surface
+errors (Hausdorff and mean, voxels) against the full-resolution undecimated
+surface and its 1 % mesh come from mesh_pipeline.distance (area samples,
+exact distance to the nearest-centroid triangles)."""
 
 from __future__ import annotations
 
@@ -144,10 +154,97 @@ def compare_surfaces(name, v1, f1, v2, f2, spacing) -> None:
     print(line, flush=True)
 
 
+def binned_route(folder: Path, spacing, n: int, workers: int, baseline: bool):
+    """TIFF folder -> repaired mesh through the binned route, step by step: (clean
+    full-surface mesh, repaired mesh, step timings)."""
+    from scipy import ndimage
+    from skimage.measure import marching_cubes
+
+    from scan2sim.mesh_pipeline import binned
+    from scan2sim.mesh_pipeline.binarize import BinarizeOptions
+    from scan2sim.mesh_pipeline.clean import keep_components
+    from scan2sim.mesh_pipeline.decimate import decimate
+    from scan2sim.mesh_pipeline.repair import repair
+    from scan2sim.mesh_pipeline.surface import marching_cubes_chunked, to_trimesh
+    from scan2sim.mesh_pipeline.volume import read_volume
+    total: list = []
+    opts = BinarizeOptions(threshold=115, min_component=1000)
+    with Peak() as ours:
+        vol = read_volume(folder, spacing=spacing, progress=False, lazy=True)
+        counts = binned.stream_counts(vol.data, n, 115, progress=False)
+    base = None
+    if baseline:
+        with Peak() as base:
+            data = read_volume(folder, spacing=spacing, progress=False).data
+            nz, ny, nx = (-(-k // n) * n for k in data.shape)
+            m = np.zeros((nz, ny, nx), np.uint8)
+            m[:data.shape[0], :data.shape[1], :data.shape[2]] = data >= 115
+            del data
+            c = m.reshape(nz // n, n, ny // n, n, nx // n, n).sum(axis=(1, 3, 5))
+            del m
+        assert np.array_equal(c, counts.counts), "streamed counts differ from the whole-volume counts"
+        del c
+    report(f"bin {n}: read + threshold + count, streamed", ours, base, total)
+    with Peak() as ours:
+        clean = binned.clean_counts(counts, opts)
+    base = None
+    if baseline:
+        with Peak() as base:
+            m = ndimage.binary_fill_holes(counts.counts >= n ** 3 / 2)
+            lab, k = ndimage.label(m)
+            sizes = np.bincount(lab.ravel())
+            sizes[0] = 0
+            m = lab == int(np.argmax(sizes))
+            del lab
+        print(f"  binned masks agree on {np.mean(m == (clean >= n ** 3 / 2)) * 100:.4f} % of blocks", flush=True)
+        del m
+    report(f"bin {n}: binarize on the {np.prod(clean.shape) / 1e6:.0f} M-block mask", ours, base, total)
+    del counts
+    with Peak() as ours:
+        field = binned.count_field(clean, n)
+        del clean
+        v, f = marching_cubes_chunked(field, 0.0, slabs=2 * workers, workers=workers, progress=False)
+    base = None
+    if baseline:
+        with Peak() as base:
+            v1, f1, _, _ = marching_cubes(field, 0.0, method="lewiner")
+        assert len(f1) == len(f) and len(v1) == len(v), "chunked surface differs from the one-call surface"
+        del v1, f1
+    report(f"bin {n}: marching cubes on count - {n ** 3 / 2:g}", ours, base, total)
+    del field
+    with Peak() as p:
+        mesh = keep_components(to_trimesh(binned.to_full_resolution(v, n), f, spacing), keep=1)
+    report(f"bin {n}: clean ({len(f) / 1e6:.2f} M faces -> {len(mesh.faces) / 1e6:.2f} M)", p, total=total)
+    del v, f
+    with Peak() as p:
+        small = decimate(mesh, ratio=min(1.0, 0.01 * n * n))
+    report(f"bin {n}: decimate to {min(1.0, 0.01 * n * n) * 100:g} % ({len(small.faces)} faces)", p, total=total)
+    with Peak() as p:
+        fixed = repair(small, "body")
+    report(f"bin {n}: repair (watertight {fixed.is_watertight})", p, total=total)
+    return mesh, fixed, total
+
+
+def print_total(name: str, total: list, size_gb: float) -> None:
+    seconds = sum(t.seconds for t in total)
+    peak = max(t.gb for t in total)
+    print(f"total, {name}: {seconds:.1f} s, peak {peak:.2f} GB = {peak / size_gb:.2f} x the volume "
+          f"(targets: 45 s, 3 x)", flush=True)
+
+
+def print_error(name: str, a, b, spacing, samples: int) -> None:
+    from scan2sim.mesh_pipeline.distance import sampled_distance
+    err = sampled_distance(a, b, samples)
+    print(f"  {name}: Hausdorff {err.hausdorff / min(spacing):.2f} voxel, mean {err.mean / min(spacing):.3f} voxel "
+          f"({samples} area samples each way), volume ratio {b.volume / a.volume:.4f}", flush=True)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--scale", type=float, default=1.0, help="per-axis scale of the 362x1048x1638 volume")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--bin", type=int, default=2, help="block size of the binned route (0: skip it)")
+    ap.add_argument("--error-samples", type=int, default=200_000, help="area samples for the surface errors")
     ap.add_argument("--no-baseline", action="store_true", help="skip the one-call baselines")
     ap.add_argument("--no-vtk", action="store_true", help="skip VTK flying edges")
     args = ap.parse_args(argv)
@@ -157,7 +254,7 @@ def main(argv=None) -> int:
 
     from scan2sim.mesh_pipeline.binarize import BinarizeOptions, binarize
     from scan2sim.mesh_pipeline.clean import keep_components
-    from scan2sim.mesh_pipeline.decimate import decimate, surface_error
+    from scan2sim.mesh_pipeline.decimate import decimate
     from scan2sim.mesh_pipeline.repair import repair
     from scan2sim.mesh_pipeline.surface import marching_cubes_chunked, to_trimesh
     from scan2sim.mesh_pipeline.volume import read_volume
@@ -175,6 +272,13 @@ def main(argv=None) -> int:
         for z, img in enumerate(data):
             tifffile.imwrite(tmp / f"s{z:04d}.tif", img)
         del data
+        if args.bin > 1:
+            # First, while the process holds nothing else, so its peak is the route's own.
+            print(f"-- binned route, bin {args.bin} (streamed from the TIFF folder)", flush=True)
+            binned_mesh, binned_small, binned_total = binned_route(tmp, spacing, args.bin, args.workers,
+                                                                   not args.no_baseline)
+            print_total(f"bin {args.bin}, TIFF folder -> repaired mesh", binned_total, size_gb)
+        print("-- full resolution", flush=True)
         with Peak() as p:
             vol = read_volume(tmp, spacing=spacing, progress=False)
         report(f"read {shape[0]} TIFF slices", p, total=total)
@@ -230,17 +334,18 @@ def main(argv=None) -> int:
         with Peak() as p:
             small = decimate(mesh, ratio=0.01)
         report(f"decimate to 1 % ({len(small.faces)} faces)", p, total=total)
-        if len(mesh.faces) < 2_000_000:
-            err = surface_error(mesh, small, samples=20000)
-            print(f"  decimation error: Hausdorff {err.hausdorff / min(spacing):.2f} voxel, "
-                  f"mean {err.mean / min(spacing):.3f} voxel", flush=True)
         with Peak() as p:
             fixed = repair(small, "body")
         report(f"repair (watertight {fixed.is_watertight})", p, total=total)
-        seconds = sum(t.seconds for t in total)
-        peak = max(t.gb for t in total)
-        print(f"total, TIFF folder -> repaired 1 % mesh: {seconds:.1f} s, peak {peak:.2f} GB "
-              f"= {peak / size_gb:.2f} x the volume (targets: 45 s, 3 x)", flush=True)
+        print_total("full resolution, TIFF folder -> repaired 1 % mesh (Lewiner chain)", total, size_gb)
+        print("-- surface errors against the full-resolution undecimated surface (dense samples + cKDTree)",
+              flush=True)
+        print_error("full resolution 1 %", mesh, fixed, spacing, args.error_samples)
+        if args.bin > 1:
+            print_error(f"bin {args.bin}, undecimated", mesh, binned_mesh, spacing, args.error_samples)
+            print_error(f"bin {args.bin}, decimated", mesh, binned_small, spacing, args.error_samples)
+            print_error(f"bin {args.bin} decimated against full resolution 1 %", fixed, binned_small, spacing,
+                        args.error_samples)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return 0

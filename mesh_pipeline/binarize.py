@@ -96,8 +96,10 @@ def clean_mask(mask: np.ndarray, opts: BinarizeOptions) -> np.ndarray:
     if opts.fill_holes:
         for z in tqdm(range(mask.shape[0]), desc="fill holes (slices)", unit="slice", file=sys.stderr,
                       disable=mask.shape[0] < 200):
+            # fill_voids on a 2-D slice equals scipy's binary_fill_holes (4-connected
+            # background) and is about ten times faster.
             if mask[z].any():
-                mask[z] = ndimage.binary_fill_holes(mask[z])
+                mask[z] = fill_voids.fill(mask[z])
         mask = fill_voids.fill(mask, in_place=True)
     if opts.keep_largest > 0:
         mask = cc3d.largest_k(mask, k=opts.keep_largest, connectivity=26) > 0

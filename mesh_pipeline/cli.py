@@ -59,6 +59,9 @@ def _mesh_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--faces", type=int, help="decimate each part to about this many faces instead")
     p.add_argument("--keep-components", type=int, default=1, help="components kept per part (0 = all)")
     p.add_argument("--density", type=float, default=1000.0, help="kg/m^3 for the summary masses (default water)")
+    p.add_argument("--bin", type=int, default=1,
+                   help="mesh N x N x N blocks of the thresholded scan, streamed slab by slab (2 to 6; default 1: "
+                        "full resolution); one body part, no --labels, cuts or --symmetrize")
     p.add_argument("--workers", type=int, default=2, help="processes (default 2)")
     p.add_argument("--force", action="store_true", help="replace --out if it exists")
 
@@ -87,7 +90,7 @@ def _mesh_run(args) -> int:
         labels=args.labels, names=args.names, symmetrize=args.symmetrize, sagittal_centre=args.sagittal_centre,
         cuts=cuts, keep_components=args.keep_components, smooth=args.smooth,
         decimate_ratio=None if args.faces else args.decimate, decimate_faces=args.faces, density=args.density,
-        workers=max(1, args.workers))
+        workers=max(1, args.workers), bin=args.bin)
     summary = mesh_volume(args.input, args.out, opts, ROI.parse(args.slices, args.crop),
                           parse_voxel_size(args.voxel_size) if args.voxel_size else None,
                           "labels" if args.label_volume else None, force=args.force)

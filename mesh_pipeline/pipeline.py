@@ -8,7 +8,7 @@ import json
 import multiprocessing
 import sys
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +17,7 @@ from tqdm import tqdm
 
 from scan2sim.errors import UserError
 
-from . import surface
+from . import binned, surface
 from .binarize import BinarizeOptions, binarize, threshold_map, threshold_value
 from .clean import keep_components, taubin_smooth
 from .decimate import decimate, surface_error
@@ -48,6 +48,8 @@ class MeshOptions:
     workers: int = 2
     slabs: int = 4
     error_samples: int = 500
+    bin: int = 1
+    """Mesh N x N x N blocks of the thresholded scan (the binned route, streamed); 1 = full resolution."""
 
 
 @dataclass
@@ -102,8 +104,22 @@ def _default_names(labels: np.ndarray) -> dict[int, str]:
     return {int(k): f"part_{int(k)}" for k in np.unique(labels) if k > 0}
 
 
+def _check_binned(vol: Volume, opts: MeshOptions) -> None:
+    unsupported = [what for what, used in (("a label volume as input", vol.kind == "labels"),
+                                           ("--labels", opts.labels is not None), ("--rig cuts", bool(opts.cuts)),
+                                           ("--symmetrize", opts.symmetrize is not None)) if used]
+    if unsupported:
+        raise UserError(f"--bin {opts.bin} meshes the whole body as one part and cannot be combined with "
+                        f"{', '.join(unsupported)}; drop --bin (full resolution) or those options")
+
+
 def surfaces_from_volume(vol: Volume, opts: MeshOptions, roi: ROI = ROI(), progress: bool = True):
     """Meshes per part name (metres, model frame) and the threshold used."""
+    if binned.check_bin(opts.bin) > 1:
+        _check_binned(vol, opts)
+        mesh, t = binned.binned_surface(vol.data, vol.spacing, opts.bin, opts.binarize, opts.slabs, opts.workers,
+                                        vol.source, progress)
+        return {"body": mesh}, {"body": None}, t
     if vol.kind == "labels":
         labels = np.asarray(vol.data)
         names = read_names(opts.names) if opts.names else (vol.names or _default_names(labels))
@@ -188,8 +204,11 @@ def mesh_volume(input_path: str | Path, out: str | Path, opts: MeshOptions = Mes
     out = Path(out)
     if out.exists() and not force:
         raise UserError(f"{out} already exists; remove it or pass --force to replace it")
-    vol = read_volume(input_path, roi, spacing=spacing, kind=kind, progress=progress)
+    vol = read_volume(input_path, roi, spacing=spacing, kind=kind, progress=progress, lazy=opts.bin > 1)
     meshes, ids, t = surfaces_from_volume(vol, opts, roi, progress)
+    if opts.bin > 1 and opts.decimate_ratio is not None:
+        # A binned surface has about 1/N^2 of the full-resolution faces: the ratio stays one of those.
+        opts = replace(opts, decimate_ratio=min(1.0, opts.decimate_ratio * opts.bin ** 2))
     done = finish_parts(meshes, opts, progress)
     summary = Summary(str(input_path), list(vol.spacing), list(vol.data.shape), opts.density, t)
     with staged_dir(out, force=force) as stage:

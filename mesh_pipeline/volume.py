@@ -97,41 +97,84 @@ def _tiff_spacing(tif) -> Spacing | None:
         return None
 
 
-def _read_slice_folder(folder: Path, roi: ROI, progress: bool = True) -> Volume:
-    import tifffile
-    files = sorted((p for p in folder.iterdir() if p.suffix.lower() in TIFF_SUFFIXES), key=_natural_key)
-    if not files:
-        raise UserError(f"{folder}: no .tif/.tiff slices in this folder; point INPUT at the slice folder or a stack file")
-    chosen = files[slice(*roi.z)]
-    if not chosen:
-        raise UserError(f"{folder}: --slices {roi.z[0]}:{roi.z[1]} selects none of its {len(files)} slices")
-    out = None
-    spacing = None
-    for k, path in enumerate(tqdm(chosen, desc="read slices", unit="slice", file=sys.stderr,
-                                  disable=not progress or len(chosen) < 50)):
+class SliceStack:
+    """A TIFF slice folder read lazily: `stack[z0:z1]` (any z step, y and x
+    slices too) reads only those slices, cropped to the ROI, so a binned route
+    can stream a volume larger than memory. Slices are checked as they are read
+    (2-D, same size and bit depth as the first)."""
+
+    def __init__(self, folder: Path, roi: ROI):
+        import tifffile
+        files = sorted((p for p in folder.iterdir() if p.suffix.lower() in TIFF_SUFFIXES), key=_natural_key)
+        if not files:
+            raise UserError(f"{folder}: no .tif/.tiff slices in this folder; point INPUT at the slice folder or a stack file")
+        self.files = files[slice(*roi.z)]
+        if not self.files:
+            raise UserError(f"{folder}: --slices {roi.z[0]}:{roi.z[1]} selects none of its {len(files)} slices")
+        self.folder, self.crop = folder, roi.slices[1:]
+        self.spacing = None
+        first = self._read_file(self.files[0], keep_spacing=True)
+        _check_dtype(first, str(self.files[0]))
+        self.first_shape, self.dtype = first.shape, first.dtype
+        crop = first[self.crop]
+        self.shape = (len(self.files), *crop.shape)
+
+    ndim = 3
+
+    @property
+    def size(self) -> int:
+        return int(np.prod(self.shape))
+
+    def _read_file(self, path: Path, keep_spacing: bool = False) -> np.ndarray:
+        import tifffile
         try:
             with tifffile.TiffFile(path) as tif:
                 img = tif.asarray()
-                if k == 0:
-                    spacing = _tiff_spacing(tif)
+                if keep_spacing:
+                    self.spacing = _tiff_spacing(tif)
         except Exception as e:  # tifffile raises many types for a broken file
             raise UserError(f"{path}: cannot read this slice ({type(e).__name__}: {e}); "
                             "replace or remove it, or leave it out with --slices") from None
         if img.ndim != 2:
             raise UserError(f"{path}: a slice must be a 2-D image, this one has shape {img.shape}")
-        if out is None:
-            first_shape, first = img.shape, path
-            _check_dtype(img, str(path))
-            crop = img[roi.slices[1], roi.slices[2]]
-            out = np.empty((len(chosen), *crop.shape), dtype=img.dtype)
-        elif img.shape != first_shape:
+        if keep_spacing:
+            return img
+        first = self.files[0]
+        if img.shape != self.first_shape:
             raise UserError(f"{path}: slice is {img.shape[1]}x{img.shape[0]} pixels but {first.name} is "
-                            f"{first_shape[1]}x{first_shape[0]}; all slices of a stack must have the same size")
-        elif img.dtype != out.dtype:
-            raise UserError(f"{path}: slice is {img.dtype} but {first.name} is {out.dtype}; "
+                            f"{self.first_shape[1]}x{self.first_shape[0]}; all slices of a stack must have the same size")
+        if img.dtype != self.dtype:
+            raise UserError(f"{path}: slice is {img.dtype} but {first.name} is {self.dtype}; "
                             "all slices of a stack must have the same bit depth")
-        out[k] = img[roi.slices[1], roi.slices[2]]
-    return Volume(out, spacing, str(folder))
+        return img
+
+    def __getitem__(self, key) -> np.ndarray:
+        key = key if isinstance(key, tuple) else (key,)
+        if len(key) > 3 or not all(isinstance(k, slice) for k in key):
+            raise TypeError("a SliceStack is read by slices only, e.g. stack[z0:z1, y0:y1]")
+        zs, rest = key[0], key[1:]
+        chosen = range(len(self.files))[zs]
+        ny, nx = self.shape[1:]
+        probe = np.empty((0, ny, nx), self.dtype)[(slice(None), *rest)]
+        out = np.empty((len(chosen), *probe.shape[1:]), self.dtype)
+        for k, i in enumerate(chosen):
+            out[k] = self._read_file(self.files[i])[self.crop][rest]
+        return out
+
+    def __array__(self, *args, **kwargs):
+        raise TypeError("a SliceStack is not read whole; read z slabs with stack[z0:z1]")
+
+    def read_all(self, progress: bool = True) -> np.ndarray:
+        out = np.empty(self.shape, self.dtype)
+        for k in tqdm(range(len(self.files)), desc="read slices", unit="slice", file=sys.stderr,
+                      disable=not progress or len(self.files) < 50):
+            out[k] = self._read_file(self.files[k])[self.crop]
+        return out
+
+
+def _read_slice_folder(folder: Path, roi: ROI, progress: bool = True, lazy: bool = False) -> Volume:
+    stack = SliceStack(folder, roi)
+    return Volume(stack if lazy else stack.read_all(progress), stack.spacing, str(folder))
 
 
 def _read_tiff_stack(path: Path, roi: ROI) -> Volume:
@@ -272,17 +315,20 @@ def _is_dicom_folder(folder: Path) -> bool:
 
 
 def read_volume(path: str | Path, roi: ROI = ROI(), spacing: Spacing | None = None,
-                kind: str | None = None, names: dict[int, str] | None = None, progress: bool = True) -> Volume:
+                kind: str | None = None, names: dict[int, str] | None = None, progress: bool = True,
+                lazy: bool = False) -> Volume:
     """Read a scan or label volume. A given `spacing` overrides the file's; a volume
     without one is an error (meshes must be in metres). `progress` False hides the
-    bar that slice folders and DICOM series show."""
+    bar that slice folders and DICOM series show. `lazy`: a slice folder comes back
+    as a SliceStack that reads z slabs on demand (.npy and uncompressed TIFF stacks
+    are memory-mapped either way)."""
     path = Path(path)
     if not path.exists():
         raise UserError(f"{path} does not exist; give a slice folder or a .tif/.npy/.npz/.nrrd/.nii/DICOM input")
     name = path.name.lower()
     if path.is_dir():
         if any(p.suffix.lower() in TIFF_SUFFIXES for p in path.iterdir()):
-            vol = _read_slice_folder(path, roi, progress)
+            vol = _read_slice_folder(path, roi, progress, lazy)
         elif _is_dicom_folder(path):
             vol = _read_dicom(path, roi, progress)
         else:
@@ -299,7 +345,7 @@ def read_volume(path: str | Path, roi: ROI = ROI(), spacing: Spacing | None = No
         vol = _read_dicom(path.parent, roi, progress)
     else:
         raise UserError(f"{path}: unknown volume format; use a TIFF slice folder, .tif, .npy, .npz, .nrrd, .nii or DICOM")
-    if vol.data.size == 0:
+    if vol.data.size == 0 or 0 in vol.data.shape:
         raise UserError(f"{path}: the region of interest is empty (shape {vol.data.shape}); check --slices and --crop")
     if spacing is not None:
         vol.spacing = tuple(float(v) for v in spacing)  # type: ignore[assignment]
@@ -315,7 +361,10 @@ def read_volume(path: str | Path, roi: ROI = ROI(), spacing: Spacing | None = No
 
 
 def read_names(path: str | Path) -> dict[int, str]:
-    """A names table: JSON {"1": "Thorax", ...} or CSV/TSV lines `id,name`."""
+    """A names table: JSON {"1": "Thorax", ...} or CSV/TSV lines `id,name`. An id
+    standing for voxels inside several (overlapping) parts names them joined by
+    "+" ("7": "A3+A4"; in JSON also a list ["A3", "A4"]); see mesh_pipeline/labels.py."""
+    from .labels import SEP, check_names
     path = Path(path)
     try:
         text = path.read_text()
@@ -329,9 +378,11 @@ def read_names(path: str | Path) -> dict[int, str]:
             dialect = "excel-tab" if "\t" in text else "excel"
             items = [(r[0], r[1]) for r in csv.reader(text.splitlines(), dialect=dialect)
                      if len(r) >= 2 and r[0].strip().lstrip("-").isdigit()]
-        names = {int(k): str(v).strip() for k, v in items}
+        names = {int(k): SEP.join(str(p).strip() for p in v) if isinstance(v, list) else str(v).strip()
+                 for k, v in items}
     except (ValueError, KeyError, TypeError) as e:
         raise UserError(f"{path}: cannot read the names table ({e}); write JSON {{\"1\": \"Thorax\"}} or CSV id,name") from None
     if len(set(names.values())) != len(names):
         raise UserError(f"{path}: two segment ids share a name; part names must be unique")
+    check_names(names, str(path))
     return names

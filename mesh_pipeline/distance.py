@@ -1,0 +1,36 @@
+"""Surface-to-surface distance fast enough for multi-million-face meshes:
+area samples on one surface, exact point-to-triangle distance to the k
+triangles of the other whose centroids are nearest (scipy cKDTree). Missing the
+true closest triangle can only overestimate, so both figures are upper bounds;
+with k = 16 on marching-cubes meshes they match trimesh's closest point to
+rounding (tests/test_mesh_binned.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+
+from .decimate import SurfaceError
+
+
+def _one_way(a: trimesh.Trimesh, b: trimesh.Trimesh, samples: int, seed: int, k: int, batch: int) -> np.ndarray:
+    from scipy.spatial import cKDTree
+    pts = trimesh.sample.sample_surface(a, samples, seed=seed)[0]
+    tri = np.asarray(b.triangles)
+    k = min(k, len(tri))
+    _, near = cKDTree(tri.mean(axis=1)).query(pts, k=k, workers=-1)
+    near = near.reshape(len(pts), k)
+    out = np.empty(len(pts))
+    for s in range(0, len(pts), batch):
+        idx = near[s:s + batch]
+        p = np.repeat(pts[s:s + batch], k, axis=0)
+        closest = trimesh.triangles.closest_point(tri[idx.ravel()], p)
+        out[s:s + batch] = np.linalg.norm(closest - p, axis=1).reshape(-1, k).min(axis=1)
+    return out
+
+
+def sampled_distance(a: trimesh.Trimesh, b: trimesh.Trimesh, samples: int = 100_000, seed: int = 0,
+                     k: int = 16, batch: int = 20_000) -> SurfaceError:
+    """Hausdorff and mean distance (mesh units) over `samples` area samples on each surface, both ways."""
+    d = np.concatenate([_one_way(a, b, samples, seed, k, batch), _one_way(b, a, samples, seed + 1, k, batch)])
+    return SurfaceError(float(d.max()), float(d.mean()))
