@@ -9,8 +9,9 @@ which the `sim` extra brings through dask's distributed).
 
 Steps: read TIFF slices; binarize (ours: threshold + per-slice and 3-D hole
 filling with fill_voids + component removal with cc3d; baseline: scipy's
-binary_fill_holes + label); marching cubes (ours: z slabs in 2 processes,
-stitched; baseline: one skimage call on the whole volume), and VTK flying edges
+binary_fill_holes + label); marching cubes (ours: the bool mask at level 0.5 in
+z slabs, 2 processes, stitched, asserted equal to the baseline: one skimage call
+on the whole +-0.5 float field), and VTK flying edges
 (one multi-threaded call, on the float field and on the uint8 mask) compared with
 it (vertex set, face count, volume, Hausdorff); clean; decimation to 1 %
 (fast-simplification) and repair (pymeshfix). The total is our chain from the
@@ -225,6 +226,25 @@ def binned_route(folder: Path, spacing, n: int, workers: int, baseline: bool):
     return mesh, fixed, total
 
 
+def cli_run(folder: Path, spacing, n: int, workers: int, size_gb: float) -> None:
+    """The whole `scan2sim mesh --bin N` command in a subprocess (start-up, imports,
+    summary and its surface errors, STL writing included), peak over it and its workers."""
+    import subprocess
+    out = folder.parent / (folder.name + "_parts")
+    cmd = [sys.executable, "-m", "scan2sim.cli", "mesh", str(folder), "--bin", str(n), "--threshold", "115",
+           "--min-component", "1000", "--decimate", "0.01", "--workers", str(workers),
+           "--voxel-size", ",".join(f"{s * 1e6:.6g}um" for s in spacing), "--out", str(out)]
+    try:
+        with Peak() as p:
+            done = subprocess.run(cmd, capture_output=True, text=True)
+        if done.returncode != 0:
+            raise RuntimeError(f"scan2sim mesh failed: {done.stderr.strip()[-500:]}")
+        report(f"scan2sim mesh --bin {n} --decimate 0.01 (whole CLI run)", p)
+        print(f"  = {p.gb / size_gb:.2f} x the volume; its table: {done.stdout.splitlines()[2].strip()}", flush=True)
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
+
+
 def print_total(name: str, total: list, size_gb: float) -> None:
     seconds = sum(t.seconds for t in total)
     peak = max(t.gb for t in total)
@@ -278,6 +298,7 @@ def main(argv=None) -> int:
             binned_mesh, binned_small, binned_total = binned_route(tmp, spacing, args.bin, args.workers,
                                                                    not args.no_baseline)
             print_total(f"bin {args.bin}, TIFF folder -> repaired mesh", binned_total, size_gb)
+            cli_run(tmp, spacing, args.bin, args.workers, size_gb)
         print("-- full resolution", flush=True)
         with Peak() as p:
             vol = read_volume(tmp, spacing=spacing, progress=False)
@@ -300,16 +321,24 @@ def main(argv=None) -> int:
             del m
         report("binarize (fill_voids + cc3d)", ours, base, total)
         del data, vol
+        slabs = 4 * args.workers
         with Peak() as ours:
-            field = np.where(mask, np.float32(0.5), np.float32(-0.5))
-            v, f = marching_cubes_chunked(field, 0.0, slabs=2 * args.workers, workers=args.workers, progress=False)
+            # The bool mask at level 0.5, made float32 slab by slab in the workers: the same
+            # interpolation (t = 0.5) and cube cases as the +-0.5 field at 0, without a float
+            # copy of the whole volume.
+            v, f = marching_cubes_chunked(mask, 0.5, slabs=slabs, workers=args.workers, progress=False)
         base = None
         if not args.no_baseline:
             with Peak() as base:
+                field = np.where(mask, np.float32(0.5), np.float32(-0.5))
                 v1, f1, _, _ = marching_cubes(field, 0.0, method="lewiner")
             assert len(f1) == len(f) and len(v1) == len(v), "chunked surface differs from the one-call surface"
-        report(f"marching cubes, {2 * args.workers} slabs, {args.workers} processes", ours, base, total)
+            assert np.array_equal(np.unique(np.round(v1, 4), axis=0), np.unique(np.round(v, 4), axis=0)), \
+                "chunked vertices differ from the one-call vertices"
+        report(f"marching cubes on the mask, {slabs} slabs, {args.workers} processes", ours, base, total)
         if not args.no_vtk:
+            if args.no_baseline:
+                field = np.where(mask, np.float32(0.5), np.float32(-0.5))
             with Peak() as p:
                 vv, fv = marching_cubes_chunked(field, 0.0, workers=args.workers, progress=False, backend="vtk")
             report(f"VTK flying edges, float field, {args.workers} threads", p, base)
@@ -322,7 +351,7 @@ def main(argv=None) -> int:
             report(f"VTK flying edges, uint8 mask, {args.workers} threads", p, base)
             print(f"  same faces as on the float field: {len(fv)}", flush=True)
             del vv, fv
-        else:
+        elif not args.no_baseline:
             del field
         if not args.no_baseline:
             del v1, f1

@@ -1,5 +1,5 @@
 """Surface-to-surface distance fast enough for multi-million-face meshes:
-area samples on one surface, exact point-to-triangle distance to the k
+area samples (and optionally vertices) of one surface, exact point-to-triangle distance to the k
 triangles of the other whose centroids are nearest (scipy cKDTree). Missing the
 true closest triangle can only overestimate, so both figures are upper bounds;
 with k = 16 on marching-cubes meshes they match trimesh's closest point to
@@ -13,9 +13,13 @@ import trimesh
 from .decimate import SurfaceError
 
 
-def _one_way(a: trimesh.Trimesh, b: trimesh.Trimesh, samples: int, seed: int, k: int, batch: int) -> np.ndarray:
+def _one_way(a: trimesh.Trimesh, b: trimesh.Trimesh, samples: int, seed: int, k: int, batch: int,
+             vertices: bool = False) -> np.ndarray:
     from scipy.spatial import cKDTree
     pts = trimesh.sample.sample_surface(a, samples, seed=seed)[0]
+    if vertices:
+        pick = np.random.default_rng(seed).choice(len(a.vertices), min(samples, len(a.vertices)), replace=False)
+        pts = np.concatenate([np.asarray(a.vertices)[pick], pts])
     tri = np.asarray(b.triangles)
     k = min(k, len(tri))
     _, near = cKDTree(tri.mean(axis=1)).query(pts, k=k, workers=-1)
@@ -30,7 +34,9 @@ def _one_way(a: trimesh.Trimesh, b: trimesh.Trimesh, samples: int, seed: int, k:
 
 
 def sampled_distance(a: trimesh.Trimesh, b: trimesh.Trimesh, samples: int = 100_000, seed: int = 0,
-                     k: int = 16, batch: int = 20_000) -> SurfaceError:
-    """Hausdorff and mean distance (mesh units) over `samples` area samples on each surface, both ways."""
-    d = np.concatenate([_one_way(a, b, samples, seed, k, batch), _one_way(b, a, samples, seed + 1, k, batch)])
+                     k: int = 16, batch: int = 20_000, vertices: bool = False) -> SurfaceError:
+    """Hausdorff and mean distance (mesh units) over `samples` area samples on each surface
+    (plus as many of its vertices with `vertices`), both ways."""
+    d = np.concatenate([_one_way(a, b, samples, seed, k, batch, vertices),
+                        _one_way(b, a, samples, seed + 1, k, batch, vertices)])
     return SurfaceError(float(d.max()), float(d.mean()))

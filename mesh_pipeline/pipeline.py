@@ -20,7 +20,8 @@ from scan2sim.errors import UserError
 from . import binned, surface
 from .binarize import BinarizeOptions, binarize, threshold_map, threshold_value
 from .clean import keep_components, taubin_smooth
-from .decimate import decimate, surface_error
+from .decimate import decimate
+from .distance import sampled_distance
 from .inertials import WATER
 from .repair import repair
 from .segment import Cut, apply_cuts, symmetrize
@@ -163,7 +164,9 @@ def finish_part(name: str, mesh: trimesh.Trimesh, opts: MeshOptions) -> tuple[tr
     if opts.decimate_ratio is not None or opts.decimate_faces is not None:
         mesh = decimate(mesh, opts.decimate_ratio, opts.decimate_faces)
     mesh = repair(mesh, name)
-    err = surface_error(reference, mesh, opts.error_samples)
+    # trimesh's closest point takes 16 s against a 1.3 M-face reference; this is exact to
+    # rounding on the same kind of samples (vertices and area) in about 1 s.
+    err = sampled_distance(reference, mesh, opts.error_samples, vertices=True)
     return mesh, err.hausdorff, err.mean, before
 
 
