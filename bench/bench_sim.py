@@ -1,9 +1,10 @@
 """Runner overhead and sweep throughput, side by side in one process.
 
 1. Per engine, the raw engine step loop (PyBullet stepSimulation / MuJoCo mj_step on
-   NeuroMechFly on the treadmill, PD targets set once) against the full runner (replay
+   NeuroMechFly on the treadmill, the replay's PD targets written into the engine each
+   step from a precomputed table, nothing else) against the full runner (replay
    controller + observation + HDF5 logging every step) on the same model, scene and
-   step count. Repetitions are interleaved (raw, full, raw, full, ...) and the median
+   step count: the same physics, so the difference is what the runner adds. Repetitions are interleaved (raw, full, raw, full, ...) and the median
    of each is compared, so that load from other jobs hits both alike.
 2. A local sweep of N replay runs on 1 process and on 2 processes (the 2-process run
    first and last, the 1-process run between, the mean of the two 2-process runs).
@@ -40,7 +41,9 @@ ANGLES = DATA / "walking_fly1_joint_angles.csv"
 
 
 def raw_loop(engine_name: str, steps: int) -> float:
-    """Seconds for `steps` bare engine steps after the same scene set-up as the runner."""
+    """Seconds for `steps` bare engine steps after the same scene set-up as the runner, with
+    the replay's PD targets written straight into the engine each step (precomputed, as a
+    hand-written loop would): the same physics as the runner, no observation, no log."""
     src = open_source(SDF, engine_name, "mm-g", allow_outside_paths=True)
     engine = make_engine(src, Scene("treadmill"), Physics())
     try:
@@ -50,24 +53,38 @@ def raw_loop(engine_name: str, steps: int) -> float:
         held = [n for n in engine.dof_names if n not in ctrl.driven()]
         engine.lock(held, engine.start_q)
         engine.build_scene(engine.start_q, ctrl.postures())
-        a = ctrl.step(0.0, None)
+        plan = ctrl.plan(np.arange(steps) * engine.timestep)
         hold = Action(held, np.array([engine.start_q.get(n, 0.0) for n in held]), np.zeros(len(held)))
-        for act in (hold, a):  # the same motors the runner drives (MuJoCo: locks are constraints)
-            cols = engine.columns(act.position_names)
-            n = len(cols)
-            engine.set_position_targets(cols, act.q, act.qd, np.full(n, act.kp), np.full(n, act.kd),
-                                        np.full(n, act.max_force))
+        cols = engine.columns(plan.position_names)
+        n = len(cols)
+        gains = (np.full(n, plan.kp), np.full(n, plan.kd), np.full(n, plan.max_force))
+        hcols = engine.columns(hold.position_names)
+        engine.set_position_targets(hcols, hold.q, hold.qd, np.full(len(hcols), hold.kp), np.full(len(hcols), hold.kd),
+                                    np.full(len(hcols), hold.max_force))
+        engine.set_position_targets(cols, plan.q[0], plan.qd[0], *gains)
         if engine_name == "pybullet":
             import pybullet as pb
+            idx = engine._dof_idx[cols].tolist()
+            s = engine._dof_pos_scale[cols]
+            rows = [((plan.q[i] * s).tolist(), (plan.qd[i] * s).tolist()) for i in range(steps)]
+            kp, kd = gains[0].tolist(), gains[1].tolist()
+            forces = (gains[2] * engine._dof_force_scale[cols]).tolist()
+            body, c = engine.body, engine.c
             t0 = time.perf_counter()
-            for _ in range(steps):
-                pb.stepSimulation(physicsClientId=engine.c)
+            for q, qd in rows:
+                pb.setJointMotorControlArray(body, idx, pb.POSITION_CONTROL, targetPositions=q, targetVelocities=qd,
+                                             positionGains=kp, velocityGains=kd, forces=forces, physicsClientId=c)
+                pb.stepSimulation(physicsClientId=c)
         else:
             import mujoco
-            engine.step()  # writes the PD targets into the model once
+            engine.step()  # writes gains and activations into the model once
             m, d = engine.m, engine.d
+            lead = plan.kd * engine.timestep / plan.kp
+            targets = (plan.q + lead * plan.qd) * engine._pos_scale[cols]
+            eq = engine._eq[cols]
             t0 = time.perf_counter()
-            for _ in range(steps):
+            for i in range(steps):
+                m.eq_data[eq, 0] = targets[i]
                 mujoco.mj_step(m, d)
         return time.perf_counter() - t0
     finally:

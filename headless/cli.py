@@ -48,7 +48,7 @@ def _simulate_args(p: argparse.ArgumentParser):
     p.add_argument("--contact-links", help="comma-separated links that may touch ground or ball (default: all)")
     p.add_argument("--untether", action="store_true", help="drop the model's joint to the world (free base)")
     p.add_argument("--free-tether", action="store_true", help="leave the support DoFs free in tethered scenes")
-    p.add_argument("--flush-interval", type=float, default=0.05, help="sim seconds between log flushes")
+    p.add_argument("--flush-interval", type=float, default=0.25, help="sim seconds between log flushes")
     p.add_argument("--no-progress", action="store_true")
 
 

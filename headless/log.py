@@ -71,6 +71,7 @@ class LogWriter:
         for k, w in header.controller_state.items():
             self._shapes[f"controller/{k}"] = (w,)
         self._buffer: dict[str, list] = {k: [] for k in self._shapes}
+        self._pending = 0
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = h5py.File(self.path, "w")
         self._create()
@@ -111,41 +112,52 @@ class LogWriter:
         f.flush()
 
     def append(self, obs, controller_state: dict | None = None):
-        b = self._buffer
-        b["times"].append(obs.time)
-        b["joints/position"].append(obs.q)
-        b["joints/velocity"].append(obs.qd)
-        b["joints/torque"].append(obs.tau)
-        b["links/position"].append(obs.link_pos)
-        b["links/quaternion"].append(obs.link_quat)
-        b["contacts/normal_force"].append(obs.contact_normal)
-        b["contacts/friction_force"].append(obs.contact_friction)
-        b["contacts/point"].append(obs.contact_point)
-        b["com"].append(obs.com)
+        """Append one step (an engines.base.Observation)."""
+        from .engines.base import Steps
+        self.append_steps(Steps.stack([obs]), {k: np.asarray(v)[None] for k, v in (controller_state or {}).items()})
+
+    def append_steps(self, steps, controller_state: dict | None = None):
+        """Append a block of steps (engines.base.Steps) with the controller state per step."""
+        b, n = self._buffer, len(steps)
+        for key, value in (("times", steps.time), ("joints/position", steps.q), ("joints/velocity", steps.qd),
+                           ("joints/torque", steps.tau), ("links/position", steps.link_pos),
+                           ("links/quaternion", steps.link_quat), ("contacts/normal_force", steps.contact_normal),
+                           ("contacts/friction_force", steps.contact_friction), ("contacts/point", steps.contact_point),
+                           ("com", steps.com)):
+            b[key].append(value)
         if "ball/rotation" in b:
-            b["ball/rotation"].append(obs.ball_rotation)
-            b["ball/angular_velocity"].append(obs.ball_angular_velocity)
+            b["ball/rotation"].append(steps.ball_rotation)
+            b["ball/angular_velocity"].append(steps.ball_angular_velocity)
         for k, width in self.header.controller_state.items():
-            b[f"controller/{k}"].append((controller_state or {}).get(k, np.full(width, np.nan)))
-        if len(b["times"]) >= self.flush_every:
+            rows = (controller_state or {}).get(k)
+            b[f"controller/{k}"].append(rows if rows is not None else np.full((n, width), np.nan))
+        self._pending += n
+        if self._pending >= self.flush_every:
             self.flush()
 
     def flush(self):
-        n_new = len(self._buffer["times"])
+        n_new = self._pending
         if n_new == 0 or self._file is None:
             return
         f = self._file
         n = self.n_complete
-        for k, rows in self._buffer.items():
+        for k, blocks in self._buffer.items():
             d = f[k]
             d.resize(n + n_new, axis=0)
-            d[n:n + n_new] = np.asarray(rows, dtype=float).reshape((n_new, *self._shapes[k]))
-            rows.clear()
+            d[n:n + n_new] = np.concatenate([np.asarray(x, dtype=float).reshape((-1, *self._shapes[k]))
+                                             for x in blocks])
+            blocks.clear()
+        self._pending = 0
         # Data first, then the count: a kill between the two only loses the newest block.
         f.flush()
         self.n_complete = n + n_new
         f.attrs["n_complete"] = self.n_complete
         f.flush()
+
+    def note(self, key: str, value):
+        """An extra root attribute (e.g. an engine's diagnostic count)."""
+        if self._file is not None:
+            self._file.attrs[key] = value
 
     def close(self, status: str = "finished", message: str = ""):
         if self._file is None:

@@ -13,8 +13,9 @@ from scan2sim.errors import UserError
 
 from .controllers.base import PYBULLET_KD, PYBULLET_KP, DEFAULT_MAX_TORQUE, Action, Controller
 from .engines import make_engine
-from .engines.base import DivergenceError
-from .log import Header, LogWriter
+from .engines.base import DivergenceError, Steps
+from .log import Header
+from .log_process import LogProcess
 from .scene import Physics, Scene
 from .source import open_source
 
@@ -32,8 +33,8 @@ class RunConfig:
     scene: Scene = field(default_factory=Scene)
     physics: Physics = field(default_factory=Physics)
     duration: float | None = None
-    flush_interval: float = 0.05
-    """Sim seconds between flushes to disk."""
+    flush_interval: float = 0.25
+    """Sim seconds between flushes to disk (each flush costs about a millisecond)."""
     untether: bool = False
     allow_outside_paths: bool = False
     progress: bool = True
@@ -87,14 +88,33 @@ def _controller_step(controller, t, obs) -> Action:
 
 
 def _check(obs, scale: float, origin: np.ndarray):
-    if not obs.finite():
-        return "a joint position, velocity or the centre of mass became NaN or infinite"
-    if np.abs(obs.qd).max(initial=0) > BLOW_UP * 100:
-        return f"a joint speed reached {np.abs(obs.qd).max():.3g} (rad or m)/s"
-    far = np.abs(obs.link_pos - origin).max(initial=0)
-    if not np.isfinite(far) or far > BLOW_UP * scale:
-        return f"a link flew {far:.3g} m away (body size {scale:.3g} m)"
-    return None
+    i, problem = _first_problem(Steps.stack([obs]), scale, origin)
+    return problem
+
+
+def _first_problem(steps: Steps, scale: float, origin: np.ndarray) -> tuple[int, str | None]:
+    """The first step that diverged and why, or (len(steps), None)."""
+    n = len(steps)
+    flat = lambda a: a.reshape(n, -1)  # noqa: E731
+    bad_value = ~(np.isfinite(flat(steps.q)).all(1) & np.isfinite(flat(steps.qd)).all(1)
+                  & np.isfinite(steps.com).all(1))
+    speed = np.abs(np.nan_to_num(flat(steps.qd), nan=0.0)).max(1, initial=0)
+    far = np.abs(flat(steps.link_pos - origin).reshape(n, -1, 3)).reshape(n, -1).max(1, initial=0)
+    far = np.where(np.isfinite(far), far, np.inf)
+    bad = bad_value | (speed > BLOW_UP * 100) | (far > BLOW_UP * scale)
+    if not bad.any():
+        return n, None
+    i = int(np.argmax(bad))
+    if bad_value[i]:
+        return i, "a joint position, velocity or the centre of mass became NaN or infinite"
+    if speed[i] > BLOW_UP * 100:
+        return i, f"a joint speed reached {speed[i]:.3g} (rad or m)/s"
+    return i, f"a link flew {far[i]:.3g} m away (body size {scale:.3g} m)"
+
+
+def _diverged(t: float, problem: str) -> str:
+    return (f"the simulation diverged at t = {t:.4f} s: {problem}; try a smaller --timestep, "
+            "more --solver-iterations or softer gains (log kept up to the previous step)")
 
 
 def simulate(cfg: RunConfig) -> RunResult:
@@ -136,9 +156,10 @@ def _run(cfg, source, engine) -> RunResult:
     header = Header(engine.name, dt, source.name, engine.dof_names, engine.link_names, ctrl.describe(),
                     cfg.scene.to_dict(), cfg.physics.to_dict(), str(source.given), engine.total_mass, engine.ball,
                     ctrl.state_widths())
-    writer = LogWriter(cfg.out, header, flush_every=max(1, int(round(cfg.flush_interval / dt)))) if cfg.log else None
-    hold: Action | None = None
-    last_names = None
+    block = max(1, int(round(cfg.flush_interval / dt)))
+    writer = LogProcess(cfg.out, header, flush_every=block, engine=engine, block=block) if cfg.log else None
+    held = [n for n in engine.dof_names if n not in tether or cfg.scene.holds_tether]
+    loop = _StepLoop(engine, ctrl, apply, start, held, writer)
     bar = tqdm(total=round(duration, 6), unit="sim s", disable=not cfg.progress, leave=False,
                bar_format="{l_bar}{bar}| {n:.3f}/{total:.3f} sim s [{elapsed}<{remaining}{postfix}]")
     t0 = wallclock.perf_counter()
@@ -146,36 +167,28 @@ def _run(cfg, source, engine) -> RunResult:
     try:
         if writer:
             writer.append(obs, ctrl.state())
-        for k in range(1, n_steps + 1):
-            action = _controller_step(ctrl, obs.time, obs)
-            if hold is None:
-                driven = set(action.position_names) | set(action.torque_names)
-                held = [n for n in engine.dof_names if n not in driven and (n not in tether or cfg.scene.holds_tether)]
-                free = [n for n in engine.dof_names if n not in driven and n not in held]
-                hold = Action(held, np.array([start.get(n, 0.0) for n in held]), np.zeros(len(held)),
-                              PYBULLET_KP, PYBULLET_KD, DEFAULT_MAX_TORQUE)
-                if free:
-                    engine.set_torques(engine.columns(free), np.zeros(len(free)))
-            names = (tuple(action.position_names), tuple(action.torque_names))
-            if names != last_names:  # motor targets persist in both engines: re-send the hold only when needed
-                apply(hold)
-                last_names = names
-            apply(action)
-            engine.step()
-            obs = engine.observe()
-            problem = _check(obs, scale, origin)
+        while k < n_steps:
+            m = min(block, n_steps - k)
+            steps, states, error, shared = loop.run(obs, m)
+            i, problem = _first_problem(steps, scale, origin) if steps is not None else (0, None)
+            if writer and shared is not None:
+                slot, raw = shared
+                writer.submit_raw(slot, i, {key: raw[key][:i] if key == "time" else raw[key]
+                                            for key in ("time", "active", "applied")},
+                                  {key: v[:i] for key, v in states.items()})
+            elif writer and i:
+                writer.append_steps(steps.head(i), {key: v[:i] for key, v in states.items()})
+            k += i
             if problem:
-                status = "diverged"
-                message = (f"the simulation diverged at t = {obs.time:.4f} s: {problem}; try a smaller --timestep, "
-                           "more --solver-iterations or softer gains (log kept up to the previous step)")
+                status, message = "diverged", _diverged(float(steps.time[i]), problem)
                 raise DivergenceError(message)
-            if writer:
-                writer.append(obs, ctrl.state())
-            if k % 200 == 0 or k == n_steps:
-                bar.n = round(obs.time, 6)
-                elapsed = wallclock.perf_counter() - t0
-                bar.set_postfix_str(f"{obs.time / max(elapsed, 1e-9):.2f}x real time", refresh=False)
-                bar.refresh()
+            if error is not None:
+                raise error
+            obs = steps.row(len(steps) - 1)
+            bar.n = round(obs.time, 6)
+            elapsed = wallclock.perf_counter() - t0
+            bar.set_postfix_str(f"{obs.time / max(elapsed, 1e-9):.2f}x real time", refresh=False)
+            bar.refresh()
     except UserError as e:
         if status == "finished":
             status, message = "error", str(e)
@@ -186,3 +199,71 @@ def _run(cfg, source, engine) -> RunResult:
             writer.close(status, message)
     wall = wallclock.perf_counter() - t0
     return RunResult(Path(cfg.out), status, k, obs.time, wall, message)
+
+
+class _StepLoop:
+    """Runs blocks of steps: open-loop plans go to the engine whole (engine.run_plan), other
+    controllers are called every step with the observation."""
+
+    def __init__(self, engine, ctrl, apply, start, holdable, writer=None):
+        self.engine, self.ctrl, self.apply, self.start, self.holdable = engine, ctrl, apply, start, holdable
+        self.writer = writer
+        self.hold: Action | None = None
+        self.last_names = None
+
+    def _command(self, position_names, torque_names):
+        """Hold every DoF the controller does not drive at its start (re-sent only when the
+        driven set changes: motor targets persist in both engines)."""
+        e = self.engine
+        if self.hold is None:
+            driven = set(position_names) | set(torque_names)
+            held = [n for n in self.holdable if n not in driven]
+            free = [n for n in e.dof_names if n not in driven and n not in held]
+            self.hold = Action(held, np.array([self.start.get(n, 0.0) for n in held]), np.zeros(len(held)),
+                               PYBULLET_KP, PYBULLET_KD, DEFAULT_MAX_TORQUE)
+            if free:
+                e.set_torques(e.columns(free), np.zeros(len(free)))
+        names = (tuple(position_names), tuple(torque_names))
+        if names != self.last_names:
+            self.apply(self.hold)
+            self.last_names = names
+
+    def run(self, obs, n: int):
+        """(steps, controller states, error to raise once these steps are logged, and the
+        (slot, raw arrays) when the steps went into the log process's shared memory undecoded)."""
+        ctrl, e = self.ctrl, self.engine
+        times = obs.time + e.timestep * np.arange(n)
+        plan = ctrl.plan(times) if hasattr(e, "run_plan") else None
+        if plan is not None:
+            self._command(plan.position_names, [])
+            cols = self.apply.cols(plan.position_names)
+            k = len(cols)
+            args = (cols, plan.q, plan.qd, np.full(k, plan.kp, float), np.full(k, plan.kd, float),
+                    np.full(k, plan.max_force, float))
+            shared = self.writer.slot() if self.writer is not None and hasattr(e, "plan_raw") else None
+            if shared is not None:
+                raw = e.plan_raw(*args, out=shared[1])
+                return e.quick(raw), plan.state, None, (shared[0], raw)
+            return e.run_plan(*args), plan.state, None, None
+        observations, states, error = [], [], None
+        for t in times:
+            try:
+                action = _controller_step(ctrl, t, obs)
+            except UserError as err:
+                error = err
+                break
+            self._command(action.position_names, action.torque_names)
+            self.apply(action)
+            e.step()
+            obs = e.observe()
+            observations.append(obs)
+            states.append(ctrl.state())
+            if not _all_finite(obs):
+                break
+        if not observations:
+            return None, {}, error, None
+        return Steps.stack(observations), {k: np.array([s[k] for s in states]) for k in states[0]}, error, None
+
+
+def _all_finite(obs) -> bool:
+    return obs.finite() and bool(np.isfinite(obs.link_pos).all())

@@ -52,6 +52,21 @@ class Action:
         return a
 
 
+@dataclass
+class Plan:
+    """PD targets decided before the run (open-loop), one row per step: the runner hands
+    them to the engine a block at a time instead of calling `step` every step."""
+
+    position_names: list[str]
+    q: np.ndarray
+    qd: np.ndarray
+    kp: float = PYBULLET_KP
+    kd: float = PYBULLET_KD
+    max_force: float = DEFAULT_MAX_TORQUE
+    state: dict[str, np.ndarray] = field(default_factory=dict)
+    """Controller state per row, as `Controller.state` would give after each step."""
+
+
 class Controller:
     """Subclasses set `kind` and implement `step`; `start` gives the first posture."""
 
@@ -69,6 +84,11 @@ class Controller:
 
     def step(self, time: float, obs) -> Action:
         return Action()
+
+    def plan(self, times: np.ndarray) -> Plan | None:
+        """The actions for steps starting at `times`, if they do not depend on what the body
+        does (None: call `step` every step)."""
+        return None
 
     def driven(self) -> set[str] | None:
         """The DoFs this controller drives, when known before it runs (the rest are held)."""

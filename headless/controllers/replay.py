@@ -13,7 +13,7 @@ from scipy.signal import savgol_filter
 
 from scan2sim.errors import UserError
 
-from .base import DEFAULT_MAX_TORQUE, PYBULLET_KD, PYBULLET_KP, Action, Controller
+from .base import DEFAULT_MAX_TORQUE, PYBULLET_KD, PYBULLET_KP, Action, Controller, Plan
 
 TIME_COLUMNS = ("time_s", "time", "t", "times")
 
@@ -110,6 +110,12 @@ class Replay(Controller):
         k = self._row(time)
         self._k = k
         return Action(self.names, self.q[k], self.qd[k], self.kp, self.kd, self.max_torque)
+
+    def plan(self, times):
+        rows = np.minimum(np.round(np.asarray(times) / self.timestep).astype(int), len(self.t) - 1)
+        self._k = int(rows[-1])
+        return Plan(self.names, self.q[rows], self.qd[rows], self.kp, self.kd, self.max_torque,
+                    {"target_position": self.q[rows]})
 
     def driven(self):
         return set(self.names)

@@ -34,6 +34,45 @@ class Observation:
         return bool(np.isfinite(self.q).all() and np.isfinite(self.qd).all() and np.isfinite(self.com).all())
 
 
+OBS_FIELDS = ("q", "qd", "tau", "link_pos", "link_quat", "contact_normal", "contact_friction", "contact_point", "com")
+
+
+@dataclass
+class Steps:
+    """Observations of consecutive steps: Observation's fields with a leading step axis."""
+
+    time: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    tau: np.ndarray
+    link_pos: np.ndarray
+    link_quat: np.ndarray
+    contact_normal: np.ndarray
+    contact_friction: np.ndarray
+    contact_point: np.ndarray
+    com: np.ndarray
+    ball_rotation: np.ndarray | None = None
+    ball_angular_velocity: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return len(self.time)
+
+    @classmethod
+    def stack(cls, observations: list[Observation]) -> "Steps":
+        o0 = observations[0]
+        ball = {k: (np.array([getattr(o, k) for o in observations]) if getattr(o0, k) is not None else None)
+                for k in ("ball_rotation", "ball_angular_velocity")}
+        return cls(np.array([o.time for o in observations]),
+                   *(np.array([getattr(o, k) for o in observations]) for k in OBS_FIELDS), **ball)
+
+    def head(self, n: int) -> "Steps":
+        return Steps(**{k: (None if v is None else v[:n]) for k, v in vars(self).items()})
+
+    def row(self, i: int) -> Observation:
+        return Observation(float(self.time[i]), **{k: (None if v is None else v[i]) for k, v in vars(self).items()
+                                                   if k != "time"})
+
+
 class DivergenceError(UserError):
     """The simulation blew up; the log up to here is kept."""
 
@@ -52,6 +91,11 @@ class Engine(Protocol):
     def set_torques(self, names: list[str], tau: np.ndarray) -> None: ...
     def step(self) -> None: ...
     def observe(self) -> Observation: ...
+    def run_plan(self, cols: np.ndarray, q: np.ndarray, qd: np.ndarray, kp: np.ndarray, kd: np.ndarray,
+                 max_force: np.ndarray) -> Steps:
+        """len(q) steps with PD targets q[i], qd[i] on `cols` at step i (everything else as set);
+        the observation after each step."""
+        ...
     def link_points(self, names: list[str]) -> np.ndarray: ...
     def close(self) -> None: ...
 

@@ -17,7 +17,7 @@ from scan2sim.exporters.units import gravity
 
 from ..scene import Physics, Scene
 from ..source import ModelSource
-from .base import Observation, place_ball
+from .base import Observation, Steps, place_ball
 
 BODY_TYPE, BODY_AFFINITY = 2, 1
 SCENE_TYPE, SCENE_AFFINITY = 1, 2
@@ -40,6 +40,12 @@ unconstrained acceleration leaks through, and a tarsal segment of a few µg carr
 body's weight has a huge one (at the default 0.9–0.95 the legs buckled)."""
 PARK = 1e3
 """Projectiles wait this many body lengths away until thrown."""
+CONTACT_SLOTS = 4
+"""Per link, the largest this many contacts (MuJoCo's `maxforce`) give the normal force;
+the link's total contact force and its point are exact however many touch it."""
+NET, EACH = 1 | 2 | 16, 1 | 2 | 32
+"""Contact sensor fields (mjtConDataField bits): found, force, pos / found, force, normal."""
+NETFORCE, MAXFORCE = 3, 2
 
 
 def _centred_inertial(body, mass: float, inertia: float):
@@ -88,7 +94,7 @@ class MuJoCoEngine:
         # MjData's fixed-size arrays, fetched once: each attribute access builds a new view
         # (about a microsecond), and observe() needs a dozen per step.
         self._qpos, self._qvel, self._xpos, self._xquat, self._xipos = d.qpos, d.qvel, d.xpos, d.xquat, d.xipos
-        self._qfrc_applied, self._qfrc_actuator = d.qfrc_applied, d.qfrc_actuator
+        self._qfrc_applied, self._qfrc_actuator, self._sens = d.qfrc_applied, d.qfrc_actuator, d.sensordata
 
     def _index(self):
         m, model = self.m, self.source.model
@@ -140,6 +146,27 @@ class MuJoCoEngine:
         self._target = np.zeros(len(names))
         self._stiff = np.zeros(len(names))
         self._damp = np.zeros(len(names))
+        self._index_sensors()
+
+    def _index_sensors(self):
+        m = self.m
+        adr = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_SENSOR, i): int(m.sensor_adr[i]) for i in range(m.nsensor)}
+        rows = [(r, adr[f"scan2sim_net_{n}"], adr[f"scan2sim_each_{n}"]) for r, n in enumerate(self.link_names)
+                if f"scan2sim_net_{n}" in adr]
+        self._contact_rows = np.array([r for r, _, _ in rows], dtype=int)
+        width = 7 * (1 + CONTACT_SLOTS)
+        starts = np.array([a for _, a, _ in rows], dtype=int)
+        if len(rows) and all(b == a + 7 for _, a, b in rows) and np.all(np.diff(starts) == width):
+            self._contact_span = slice(int(starts[0]), int(starts[0]) + width * len(rows))
+        else:
+            self._contact_span = np.concatenate([np.arange(a, a + 7).tolist() + np.arange(b, b + 7 * CONTACT_SLOTS).tolist()
+                                                 for _, a, b in rows]).astype(int) if rows else slice(0, 0)
+        roots = [b for b in range(1, m.nbody) if m.body_parentid[b] == 0 and b in set(self._fly_bodies.tolist())]
+        self.contact_overflow = 0
+        """Link-steps with more contacts than CONTACT_SLOTS (their smallest normal forces count as friction)."""
+        self._com_adr = [adr[f"scan2sim_com_{k}"] for k in range(len(roots)) if f"scan2sim_com_{k}" in adr]
+        self._com_w = m.body_subtreemass[roots] if len(self._com_adr) == len(roots) else None
+        self._ball_adr = adr.get("scan2sim_ball_angvel")
 
     # -- scene -------------------------------------------------------------------------------------------
     def lock(self, names: list[str], q: dict[str, float]):
@@ -196,6 +223,7 @@ class MuJoCoEngine:
             _centred_inertial(body, mass, 0.4 * mass * r * r)
             body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[r, 0, 0], contype=SCENE_TYPE,
                           conaffinity=SCENE_AFFINITY, mass=0)
+        self._add_sensors()
         soft = self.physics.contact_softness
         for g in self.spec.geoms:
             if soft is not None:
@@ -209,6 +237,28 @@ class MuJoCoEngine:
         self._pending = sorted(range(len(scene.projectiles)), key=lambda k: scene.projectiles[k].time)
         self.reset(start_q)
         self._inertia = self._effective_inertia_now()
+
+    def _add_sensors(self):
+        """What the log records, computed by MuJoCo in the step itself: per link that can touch
+        anything, its net contact force and point and its largest contacts' normal forces;
+        the body's centre of mass; the ball's angular velocity."""
+        bodies = {}
+        for g in self.spec.geoms:
+            if (g.contype or g.conaffinity) and g.parent.name in set(self.link_names):
+                bodies[g.parent.name] = True
+        contact = mujoco.mjtSensor.mjSENS_CONTACT
+        for name in (n for n in self.link_names if n in bodies):
+            self.spec.add_sensor(name=f"scan2sim_net_{name}", type=contact, objtype=mujoco.mjtObj.mjOBJ_BODY,
+                                 objname=name, intprm=[NET, NETFORCE, 1])
+            self.spec.add_sensor(name=f"scan2sim_each_{name}", type=contact, objtype=mujoco.mjtObj.mjOBJ_BODY,
+                                 objname=name, intprm=[EACH, MAXFORCE, CONTACT_SLOTS])
+        roots = [b.name for b in self.spec.worldbody.bodies if not b.name.startswith("scan2sim_")]
+        for k, root in enumerate(roots):
+            self.spec.add_sensor(name=f"scan2sim_com_{k}", type=mujoco.mjtSensor.mjSENS_SUBTREECOM,
+                                 objtype=mujoco.mjtObj.mjOBJ_BODY, objname=root)
+        if self.scene.ball is not None:
+            self.spec.add_sensor(name="scan2sim_ball_angvel", type=mujoco.mjtSensor.mjSENS_FRAMEANGVEL,
+                                 objtype=mujoco.mjtObj.mjOBJ_BODY, objname="scan2sim_ball")
 
     def _add_armature(self):
         """Armature on the body's hinges that have none (not on support DoFs). A 0.3 µg
@@ -301,8 +351,8 @@ class MuJoCoEngine:
         self._pd[cols] = np.asarray(tau) * self._force_scale[cols]
         self._mode[cols] = 0
 
-    def step(self):
-        self._throw()
+    def _prepare(self):
+        """Write the motor commands into the model and data (PD equalities, torques)."""
         m, d = self.m, self.d
         pd = (self._mode == 1) & ~self._locked
         eq = self._eq[pd]
@@ -310,10 +360,99 @@ class MuJoCoEngine:
         m.eq_solref[eq, 0] = -self._stiff[pd]
         m.eq_solref[eq, 1] = -self._damp[pd]
         d.eq_active[self._eq[~self._locked]] = pd[~self._locked]
-        tau = np.where(pd | self._locked, 0.0, self._pd)
-        d.qfrc_applied[self._vadr] = tau
-        mujoco.mj_step(m, d)
+        d.qfrc_applied[self._vadr] = np.where(pd | self._locked, 0.0, self._pd)
+
+    def step(self):
+        self._throw()
+        self._prepare()
+        mujoco.mj_step(self.m, self.d)
         self.time += self.timestep
+
+    def run_plan(self, cols, q, qd, kp, kd, max_force):
+        return self.decode(self.plan_raw(cols, q, qd, kp, kd, max_force))
+
+    def raw_layout(self) -> dict[str, tuple]:
+        """Per-step shapes of the arrays plan_raw records."""
+        m = self.m
+        return {"qpos": (m.nq,), "qvel": (m.nv,), "xpos": (m.nbody, 3), "xquat": (m.nbody, 4),
+                "sens": (m.nsensordata,), "act": (m.nv,), "eqf": (self.m.neq,)}
+
+    def plan_raw(self, cols, q, qd, kp, kd, max_force, out: dict | None = None) -> dict:
+        """The step loop with nothing in Python but the target update, mj_step and copies
+        of MuJoCo's arrays (the sensors computed in the step hold the contacts) into `out`
+        (arrays with a leading step axis, e.g. shared memory); `decode` makes them observations."""
+        cols = np.asarray(cols, dtype=int)
+        n = len(q)
+        self.set_position_targets(cols, q[0], qd[0], kp, kd, max_force)
+        if self._locked[cols].any():
+            raise ValueError("a planned DoF is locked")
+        self._throw()
+        self._prepare()
+        m, d = self.m, self.d
+        lead = np.divide(np.asarray(kd, float) * self.timestep, np.asarray(kp, float),
+                         out=np.zeros(len(cols)), where=np.asarray(kp, float) > 0)
+        targets = (np.asarray(q) + lead * np.asarray(qd)) * self._pos_scale[cols]
+        eq_rows = self._eq[cols]
+        # The PD equalities were added in one run: write the targets of all of them through one
+        # strided view (the unplanned ones keep their values) instead of a scattered index.
+        lo, hi = int(eq_rows.min()), int(eq_rows.max()) + 1
+        eq_data = m.eq_data[lo:hi, 0]
+        full = np.repeat(eq_data[None].copy(), n, axis=0)
+        full[:, eq_rows - lo] = targets
+        active = np.flatnonzero(d.eq_active)
+        joint_eq = bool(np.all(m.eq_type[active] == int(mujoco.mjtEq.mjEQ_JOINT)))
+        raw = {k: v[:n] for k, v in out.items()} if out is not None else self._raw(n)
+        raw["applied"] = self._qfrc_applied[self._vadr].copy()
+        qpos, qvel, xpos, xquat, sens, act = self._qpos, self._qvel, self._xpos, self._xquat, self._sens, \
+            self._qfrc_actuator
+        RQ, RV, RX, RR, RS, RA, RE = (raw[k] for k in ("qpos", "qvel", "xpos", "xquat", "sens", "act", "eqf"))
+        ne = len(active)
+        step, dt = mujoco.mj_step, self.timestep
+        for i in range(n):
+            if self._pending:
+                self._throw()
+            eq_data[:] = full[i]
+            step(m, d)
+            self.time += dt
+            RQ[i] = qpos
+            RV[i] = qvel
+            RX[i] = xpos
+            RR[i] = xquat
+            RS[i] = sens
+            if m.nu:
+                RA[i] = act
+            if joint_eq:
+                # Equality rows come first in MuJoCo's constraint list, one per active joint
+                # equality, in id order.
+                RE[i, :ne] = d.efc_force[:ne]
+            else:
+                RE[i, :ne] = self._eq_torque_now()[active]
+        raw["time"] = self.time - dt * np.arange(n - 1, -1, -1)
+        raw["active"] = active
+        return raw
+
+    def quick(self, raw) -> Steps:
+        """What the divergence check needs (time, q, qd, link positions, centre of mass), cheaply."""
+        n = len(raw["time"])
+        empty = np.zeros((n, 0))
+        return Steps(raw["time"], raw["qpos"][:, self._qadr] / self._pos_scale,
+                     raw["qvel"][:, self._vadr] / self._pos_scale, empty, raw["xpos"][:, self._body] / self.u.length,
+                     empty, empty, empty, empty, self._com_of(raw["sens"]))
+
+    def _raw(self, n):
+        m = self.m
+        return {"qpos": np.empty((n, m.nq)), "qvel": np.empty((n, m.nv)), "xpos": np.empty((n, m.nbody, 3)),
+                "xquat": np.empty((n, m.nbody, 4)), "sens": np.empty((n, m.nsensordata)),
+                "act": np.zeros((n, m.nv)), "eqf": np.zeros((n, m.neq)),
+                "applied": self._qfrc_applied[self._vadr].copy()}
+
+    def _eq_torque_now(self) -> np.ndarray:
+        """Per PD / lock equality id, its joint torque now (a joint equality's Jacobian is +1 on its DoF)."""
+        d = self.d
+        out = np.zeros(max(self.m.neq, 1))
+        rows = np.flatnonzero(d.efc_type[:d.nefc] == int(mujoco.mjtConstraint.mjCNSTR_EQUALITY))
+        np.add.at(out, d.efc_id[rows], d.efc_force[rows])
+        return out
 
     def _throw(self):
         while self._pending and self.scene.projectiles[self._pending[0]].time <= self.time + 1e-12:
@@ -340,42 +479,54 @@ class MuJoCoEngine:
         return self.d.xpos[ids] / self.u.length
 
     def observe(self) -> Observation:
-        m, d, u = self.m, self.d, self.u
-        q = self._qpos[self._qadr] / self._pos_scale
-        qd = self._qvel[self._vadr] / self._pos_scale
-        tau = self._qfrc_applied[self._vadr] + self._qfrc_actuator[self._vadr]
-        rows = np.flatnonzero(d.efc_type[:d.nefc] == int(mujoco.mjtConstraint.mjCNSTR_EQUALITY))
-        cols = self._eq_col[d.efc_id[rows]]
-        np.add.at(tau, cols[cols >= 0], d.efc_force[rows[cols >= 0]])  # a joint equality's Jacobian: +1 on its DoF
-        tau = tau / self._force_scale
-        acc = np.zeros((len(self.link_names), 10))
-        """Per link: normal force (3), friction force (3), normal-weighted point (3), weight."""
-        if d.ncon:
-            con = d.contact
-            r1 = self._row[m.geom_bodyid[con.geom1[:d.ncon]]]
-            r2 = self._row[m.geom_bodyid[con.geom2[:d.ncon]]]
-            mine = np.flatnonzero((r1 >= 0) | (r2 >= 0))
-            f6 = np.zeros((len(mine), 6))
-            for k, i in enumerate(mine):
-                mujoco.mj_contactForce(m, d, int(i), f6[k])
-            frame = con.frame[mine].reshape(-1, 3, 3)
-            vals = np.hstack([f6[:, :1] * frame[:, 0], f6[:, 1:2] * frame[:, 1] + f6[:, 2:3] * frame[:, 2],
-                              f6[:, :1] * con.pos[mine], f6[:, :1]])
-            # The contact force acts on geom2 along the normal (geom1 -> geom2), on geom1 opposite.
-            for row, sign in ((r2[mine], 1.0), (r1[mine], -1.0)):
-                on = row >= 0
-                np.add.at(acc, row[on], vals[on] * np.r_[[sign] * 6, 1.0, 1.0, 1.0, 1.0])
-        fn, ff, pt, w = acc[:, 0:3], acc[:, 3:6], acc[:, 6:9], acc[:, 9]
-        with np.errstate(invalid="ignore", divide="ignore"):
-            pt = np.where(w[:, None] > 0, pt / w[:, None], np.nan)
-        obs = Observation(self.time, q, qd, tau, self._xpos[self._body] / u.length, self._xquat[self._body],
-                          fn / u.force, ff / u.force, pt / u.length, self._com())
+        raw = self._raw(1)
+        raw["qpos"][0], raw["qvel"][0], raw["xpos"][0] = self._qpos, self._qvel, self._xpos
+        raw["xquat"][0], raw["sens"][0], raw["act"][0] = self._xquat, self._sens, self._qfrc_actuator
+        active = np.flatnonzero(self.d.eq_active)
+        raw["eqf"][0, :len(active)] = self._eq_torque_now()[active]
+        raw["time"], raw["active"] = np.array([self.time]), active
+        return self.decode(raw).row(0)
+
+    def _com_of(self, sens) -> np.ndarray:
+        if self._com_w is not None and len(self._com_w):
+            parts = np.stack([sens[:, a:a + 3] for a in self._com_adr], axis=1)
+            return np.einsum("r,nrk->nk", self._com_w, parts) / self._com_w.sum() / self.u.length
+        return np.repeat(self._com()[None], len(sens), axis=0)  # before the scene adds its sensors
+
+    def decode(self, raw) -> Steps:
+        """MuJoCo's arrays over steps -> SI observations (vectorised over the steps)."""
+        m, u = self.m, self.u
+        n, nl = len(raw["time"]), len(self.link_names)
+        q = raw["qpos"][:, self._qadr] / self._pos_scale
+        qd = raw["qvel"][:, self._vadr] / self._pos_scale
+        tau = raw["applied"] + raw["act"][:, self._vadr]
+        cols = self._eq_col[raw["active"]]
+        ok = cols >= 0
+        tau[:, cols[ok]] += raw["eqf"][:, :len(cols)][:, ok]
+        tau /= self._force_scale
+        sens = raw["sens"]
+        normal, friction = np.zeros((n, nl, 3)), np.zeros((n, nl, 3))
+        point = np.full((n, nl, 3), np.nan)
+        if len(self._contact_rows):
+            per_link = sens[:, self._contact_span].reshape(n, len(self._contact_rows), -1)
+            # Only the few link-steps that touch something: per link and step the sensors
+            # give found, force, pos (net) then per slot found, force, normal (largest contacts).
+            hit = np.nonzero(per_link[..., 0] > 0)
+            touch = per_link[hit]
+            slots = touch[:, 7:].reshape(-1, CONTACT_SLOTS, 7)
+            # The sensor reports the force the link exerts and normals pointing away from it.
+            total = -touch[:, 1:4]
+            fn = -np.einsum("ks,ksj->kj", slots[..., 1], slots[..., 4:7])
+            rows = (hit[0], self._contact_rows[hit[1]])
+            normal[rows], friction[rows], point[rows] = fn, total - fn, touch[:, 4:7]
+            self.contact_overflow += int(np.count_nonzero(touch[:, 0] > CONTACT_SLOTS))
+        com = self._com_of(sens)
+        steps = Steps(raw["time"], q, qd, tau, raw["xpos"][:, self._body] / u.length, raw["xquat"][:, self._body],
+                      normal / u.force, friction / u.force, point / u.length, com)
         if self._ball_jnt is not None:
-            obs.ball_rotation = self._qpos[m.jnt_qposadr[self._ball_jnt]]
-            vel = np.zeros(6)
-            mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, self._ball_body, vel, 0)
-            obs.ball_angular_velocity = vel[:3].copy()
-        return obs
+            steps.ball_rotation = raw["qpos"][:, m.jnt_qposadr[self._ball_jnt]]
+            steps.ball_angular_velocity = sens[:, self._ball_adr:self._ball_adr + 3]
+        return steps
 
     def close(self):
         self.m = self.d = None

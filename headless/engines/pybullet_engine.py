@@ -12,7 +12,7 @@ from scan2sim.exporters.units import gravity
 
 from ..scene import Physics, Scene
 from ..source import ModelSource
-from .base import Observation, place_ball
+from .base import Observation, Steps, place_ball
 
 SPHERE_HINGES = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 
@@ -129,6 +129,11 @@ class PyBulletEngine:
         self._frame_rows = np.array([at.get(i, -1) for i in self._link_idx], dtype=int)
         self._mass_rows = np.array([at.get(i, -1) for i, _ in self._mass_idx], dtype=int)
         self._mass_w = np.array([m for _, m in self._mass_idx])
+        self._dof_list = self._dof_idx.tolist()
+        # Log row of each PyBullet link index + 1 (index -1 is the base); len(links) = not logged.
+        self._row_lookup = np.full(pb.getNumJoints(b, physicsClientId=c) + 1, len(names), dtype=int)
+        for i, r in self._row.items():
+            self._row_lookup[i + 1] = r
 
     def _disable_default_motors(self):
         n = pb.getNumJoints(self.body, physicsClientId=self.c)
@@ -281,10 +286,6 @@ class PyBulletEngine:
             pos[k], quat[k] = p, _xyzw_to_wxyz(o)
         return pos / self.u.length, quat
 
-    def _row_of(self, links: np.ndarray) -> np.ndarray:
-        """Log rows of PyBullet link indices (-1 base, -2 none); -1 where not logged."""
-        return np.array([self._row.get(int(i), -1) if i > -2 else -1 for i in links], dtype=int)
-
     def link_points(self, names: list[str]) -> np.ndarray:
         return self._link_frames([self._link_index[n] for n in names])[0]
 
@@ -297,49 +298,50 @@ class PyBulletEngine:
         c, L = self.c, self.u.length
         states = pb.getLinkStates(self.body, self._state_idx, computeForwardKinematics=1, physicsClientId=c) \
             if self._state_idx else []
-        com_pos = np.array([s[0] for s in states]).reshape(-1, 3)
-        frame_pos = np.array([s[4] for s in states]).reshape(-1, 3)
-        frame_orn = np.array([s[5] for s in states]).reshape(-1, 4)
+        # One pass over PyBullet's tuples: centre of mass (3), frame position (3), frame xyzw (4).
+        table = np.array([s[0] + s[4] + s[5] for s in states]).reshape(-1, 10)
         base_p, base_o = pb.getBasePositionAndOrientation(self.body, physicsClientId=c)
         rows = self._frame_rows
-        pos = np.where(rows[:, None] >= 0, frame_pos[np.maximum(rows, 0)] if len(frame_pos) else 0.0, 0.0)
-        orn = np.where(rows[:, None] >= 0, frame_orn[np.maximum(rows, 0)] if len(frame_orn) else 0.0, 0.0)
+        frames = table[np.maximum(rows, 0), 3:10] if len(table) else np.zeros((len(rows), 7))
         if (rows < 0).any():
             p, o = pb.multiplyTransforms(base_p, base_o, *pb.invertTransform(*self._base_inertial))
-            pos[rows < 0], orn[rows < 0] = p, o
+            frames[rows < 0] = (*p, *o)
         mrows = self._mass_rows
-        mass_pos = np.where(mrows[:, None] >= 0, com_pos[np.maximum(mrows, 0)] if len(com_pos) else 0.0,
-                            np.asarray(base_p))
+        mass_pos = table[np.maximum(mrows, 0), 0:3] if len(table) else np.zeros((len(mrows), 3))
+        mass_pos[mrows < 0] = base_p
         com = self._mass_w @ mass_pos / max(self.total_mass, 1e-300)
-        return pos / L, orn[:, [3, 0, 1, 2]], com / L
+        return frames[:, 0:3] / L, frames[:, [6, 3, 4, 5]], com / L
 
     def observe(self) -> Observation:
         c, b, u = self.c, self.body, self.u
-        states = pb.getJointStates(b, self._dof_idx.tolist(), physicsClientId=c)
-        q = np.array([s[0] for s in states]) / self._dof_pos_scale
-        qd = np.array([s[1] for s in states]) / self._dof_pos_scale
-        tau = np.array([s[3] for s in states]) / self._dof_force_scale
+        states = pb.getJointStates(b, self._dof_list, physicsClientId=c)
+        joints = np.array([(s[0], s[1], s[3]) for s in states]).reshape(-1, 3)
+        q = joints[:, 0] / self._dof_pos_scale
+        qd = joints[:, 1] / self._dof_pos_scale
+        tau = joints[:, 2] / self._dof_force_scale
         pos, quat, com = self._kinematics()
-        acc = np.zeros((len(self.link_names), 10))
-        """Per link: normal force (3), friction force (3), normal-weighted point (3), weight."""
+        nl = len(self.link_names)
+        acc = np.zeros((nl + 1, 10))
+        """Per link (+ one row for what is not logged): normal force (3), friction force (3),
+        normal-weighted point (3), weight."""
         cps = pb.getContactPoints(bodyA=b, physicsClientId=c)
         if cps:
             # cp: 2 body B, 3 link A, 4 link B, 5/6 points on A/B, 7 normal (B -> A), 9 normal force,
             # 10/11 and 12/13 lateral friction forces and directions; forces act on A.
-            link_a = np.array([cp[3] for cp in cps])
-            link_b = np.array([cp[4] if cp[2] == b else -2 for cp in cps])
-            f = np.array([cp[9] for cp in cps])[:, None]
-            force = f * np.array([cp[7] for cp in cps])
-            fric = (np.array([cp[10] for cp in cps])[:, None] * np.array([cp[11] for cp in cps])
-                    + np.array([cp[12] for cp in cps])[:, None] * np.array([cp[13] for cp in cps]))
-            for links, sign, at in ((link_a, 1.0, 5), (link_b, -1.0, 6)):
-                rows = self._row_of(links)
-                on = rows >= 0
-                if on.any():
-                    points = np.array([cp[at] for cp in cps])
-                    vals = np.hstack([sign * force, sign * fric, f * points, f])
-                    np.add.at(acc, rows[on], vals[on])
-        fn, ff, pt, w = acc[:, 0:3], acc[:, 3:6], acc[:, 6:9], acc[:, 9]
+            t = np.array([(float(cp[2] == b), cp[3], cp[4]) + cp[5] + cp[6] + cp[7]
+                          + (cp[9], cp[10]) + cp[11] + (cp[12],) + cp[13] for cp in cps])
+            f = t[:, 12:13]
+            force = f * t[:, 9:12]
+            fric = t[:, 13:14] * t[:, 14:17] + t[:, 17:18] * t[:, 18:21]
+            lookup = self._row_lookup
+            row_a = lookup[t[:, 1].astype(int) + 1]
+            row_b = np.where(t[:, 0] > 0, lookup[t[:, 2].astype(int) + 1], nl)
+            k = np.arange(len(t))
+            for rows, sign, at in ((row_a, 1.0, 3), (row_b, -1.0, 6)):
+                pick = np.zeros((nl + 1, len(t)))
+                pick[rows, k] = 1.0
+                acc += pick @ np.hstack([sign * force, sign * fric, f * t[:, at:at + 3], f])
+        fn, ff, pt, w = acc[:nl, 0:3], acc[:nl, 3:6], acc[:nl, 6:9], acc[:nl, 9]
         with np.errstate(invalid="ignore", divide="ignore"):
             pt = np.where(w[:, None] > 0, pt / w[:, None], np.nan)
         obs = Observation(self.time, q, qd, tau, pos, quat, fn / u.force, ff / u.force, pt / u.length, com)
@@ -349,6 +351,24 @@ class PyBulletEngine:
             obs.ball_angular_velocity = np.asarray(
                 pb.getLinkState(self.ball_body, 2, computeLinkVelocity=1, physicsClientId=c)[7])
         return obs
+
+    def run_plan(self, cols, q, qd, kp, kd, max_force):
+        """Targets set and observed each step (PyBullet has no cheaper path); no Action objects."""
+        cols = np.asarray(cols, dtype=int)
+        idx = self._dof_idx[cols].tolist()
+        s = self._dof_pos_scale[cols]
+        qs, qds = (np.asarray(q) * s).tolist(), (np.asarray(qd) * s).tolist()
+        gains = dict(positionGains=list(kp), velocityGains=list(kd),
+                     forces=(np.asarray(max_force) * self._dof_force_scale[cols]).tolist())
+        observations = []
+        for i in range(len(qs)):
+            pb.setJointMotorControlArray(self.body, idx, pb.POSITION_CONTROL, targetPositions=qs[i],
+                                         targetVelocities=qds[i], physicsClientId=self.c, **gains)
+            self.step()
+            observations.append(self.observe())
+            if not observations[-1].finite():
+                break
+        return Steps.stack(observations)
 
     def close(self):
         if self.c is not None:

@@ -1,0 +1,164 @@
+"""The run log written by a child process, so that HDF5 writing (about 13 µs per step
+of NeuroMechFly, 10 % of a MuJoCo step) runs beside the simulation instead of in it.
+
+The child is forked after the engine is built, so it holds a copy of the engine: the
+parent can hand it an engine's raw per-step arrays (in shared memory slots, no copy)
+and the child turns them into observations (`engine.decode`) and writes them. Decoded
+blocks (PyBullet, closed-loop controllers) travel through the pipe instead. The child
+dies with the parent (PR_SET_PDEATHSIG), so a killed run leaves what a killed
+single-process run leaves: the log up to its last flush."""
+
+from __future__ import annotations
+
+import ctypes
+import mmap
+import os
+import signal
+import sys
+import traceback
+from multiprocessing import Pipe
+
+import numpy as np
+
+from scan2sim.errors import UserError
+
+from .log import Header, LogWriter
+
+SLOTS = 2
+
+
+def _die_with_parent() -> None:
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
+def _shared(shape: tuple, dtype=np.float64) -> np.ndarray:
+    size = max(1, int(np.prod(shape)) * np.dtype(dtype).itemsize)
+    return np.frombuffer(mmap.mmap(-1, size), dtype=dtype, count=int(np.prod(shape))).reshape(shape)
+
+
+class LogProcess:
+    """LogWriter's interface (append, append_steps, close) plus raw slots for an engine
+    that can decode its own arrays (`slot()`, `submit_raw`)."""
+
+    def __init__(self, path, header: Header, flush_every: int, engine=None, block: int = 0):
+        self.flush_every = flush_every
+        layout = engine.raw_layout() if engine is not None and hasattr(engine, "raw_layout") and block else None
+        self.slots = [{k: _shared((block, *shape)) for k, shape in layout.items()} for _ in range(SLOTS)] \
+            if layout else []
+        self._free = list(range(len(self.slots)))
+        self._conn, child = Pipe()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        pid = os.fork()
+        if pid == 0:
+            self._conn.close()
+            _child(child, path, header, flush_every, engine, self.slots)
+        child.close()
+        self.pid = pid
+        self._expect("ready")
+
+    # -- parent side ---------------------------------------------------------------------------------
+    def _expect(self, what: str):
+        try:
+            kind, payload = self._conn.recv()
+        except EOFError:
+            self._reap()
+            raise UserError("the log writer process died; the log may be incomplete") from None
+        if kind == "error":
+            self._reap()
+            raise UserError(payload)
+        if kind != what:
+            raise RuntimeError(f"log writer said {kind!r}, expected {what!r}")
+        return payload
+
+    def _reap(self):
+        if self.pid:
+            os.waitpid(self.pid, 0)
+            self.pid = 0
+
+    def slot(self) -> tuple[int, dict] | None:
+        """A free shared slot (index, arrays); waits for the child to finish one if both are busy."""
+        if not self.slots:
+            return None
+        while not self._free:
+            self._free.append(self._expect("free"))
+        k = self._free.pop()
+        return k, self.slots[k]
+
+    def submit_raw(self, k: int, n: int, small: dict, state: dict):
+        """Hand slot k's first n steps to the child; `small` are the raw entries not in the slot."""
+        if n == 0:
+            self._free.append(k)
+            return
+        self._conn.send(("raw", (k, n, small, state)))
+
+    def append(self, obs, controller_state=None):
+        from .engines.base import Steps
+        self.append_steps(Steps.stack([obs]), {k: np.asarray(v)[None] for k, v in (controller_state or {}).items()})
+
+    def append_steps(self, steps, controller_state=None):
+        self._conn.send(("steps", (steps, controller_state)))
+
+    def close(self, status: str = "finished", message: str = ""):
+        if not self.pid:
+            return
+        self._conn.send(("close", (status, message)))
+        try:
+            while True:
+                kind, payload = self._conn.recv()
+                if kind == "closed":
+                    break
+                if kind == "error":
+                    raise UserError(payload)
+        except EOFError:
+            raise UserError("the log writer process died before closing the log; it may be incomplete") from None
+        finally:
+            self._conn.close()
+            self._reap()
+
+
+def _child(conn, path, header, flush_every, engine, slots):
+    _die_with_parent()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    code = 0
+    try:
+        try:
+            writer = LogWriter(path, header, flush_every=flush_every)
+        except Exception as e:
+            conn.send(("error", f"cannot create the log {path} ({e}); check the folder exists and is writable"))
+            return
+        conn.send(("ready", None))
+        while True:
+            try:
+                kind, payload = conn.recv()
+            except EOFError:
+                return
+            if kind == "steps":
+                writer.append_steps(*payload)
+            elif kind == "raw":
+                k, n, small, state = payload
+                raw = {key: a[:n] for key, a in slots[k].items()}
+                raw.update(small)
+                writer.append_steps(engine.decode(raw), state)
+                conn.send(("free", k))
+            elif kind == "close":
+                status, message = payload
+                overflow = getattr(engine, "contact_overflow", 0)
+                if overflow:
+                    writer.note("contact_overflow_steps", overflow)
+                writer.close(status, message)
+                conn.send(("closed", None))
+                return
+    except Exception as e:
+        code = 1
+        try:
+            conn.send(("error", f"writing the log {path} failed ({type(e).__name__}: {e})"))
+        except OSError:
+            pass
+        traceback.print_exc()
+    finally:
+        conn.close()
+        os._exit(code)
