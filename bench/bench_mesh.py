@@ -50,7 +50,11 @@ FULL = (362, 1048, 1638)
 
 
 class Peak:
-    """Peak memory (PSS) of this process and its children while the block runs."""
+    """Peak memory (PSS) of this process and its children while the block runs
+    (children only with `children_only`, for a command run in a subprocess)."""
+
+    def __init__(self, children_only: bool = False):
+        self.children_only = children_only
 
     def __enter__(self):
         self.proc = psutil.Process()
@@ -64,7 +68,8 @@ class Peak:
 
     def _rss(self) -> int:
         total = 0
-        for p in [self.proc, *self.proc.children(recursive=True)]:
+        procs = self.proc.children(recursive=True)
+        for p in procs if self.children_only else [self.proc, *procs]:
             try:
                 total += p.memory_full_info().pss
             except (psutil.NoSuchProcess, psutil.AccessDenied):
@@ -235,7 +240,7 @@ def cli_run(folder: Path, spacing, n: int, workers: int, size_gb: float) -> None
            "--min-component", "1000", "--decimate", "0.01", "--workers", str(workers),
            "--voxel-size", ",".join(f"{s * 1e6:.6g}um" for s in spacing), "--out", str(out)]
     try:
-        with Peak() as p:
+        with Peak(children_only=True) as p:
             done = subprocess.run(cmd, capture_output=True, text=True)
         if done.returncode != 0:
             raise RuntimeError(f"scan2sim mesh failed: {done.stderr.strip()[-500:]}")
