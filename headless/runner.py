@@ -117,6 +117,15 @@ def _diverged(t: float, problem: str) -> str:
             "more --solver-iterations or softer gains (log kept up to the previous step)")
 
 
+def _physics_record(physics: Physics, engine) -> dict:
+    """The physics settings as run, with what the engine had to change (PyBullet's damping caps)."""
+    out = physics.to_dict()
+    capped = getattr(engine, "damping_capped", None)
+    if capped:
+        out["pybullet_damping_capped"] = capped
+    return out
+
+
 def simulate(cfg: RunConfig) -> RunResult:
     source = open_source(cfg.model, cfg.engine, cfg.units, allow_outside_paths=cfg.allow_outside_paths,
                          strip_tether=cfg.untether)
@@ -154,7 +163,7 @@ def _run(cfg, source, engine) -> RunResult:
     scale = source.model.extent() if source.model is not None else float(np.ptp(obs.link_pos, axis=0).max() or 1.0)
     origin = obs.com.copy()
     header = Header(engine.name, dt, source.name, engine.dof_names, engine.link_names, ctrl.describe(),
-                    cfg.scene.to_dict(), cfg.physics.to_dict(), str(source.given), engine.total_mass, engine.ball,
+                    cfg.scene.to_dict(), _physics_record(cfg.physics, engine), str(source.given), engine.total_mass, engine.ball,
                     ctrl.state_widths())
     block = max(1, int(round(cfg.flush_interval / dt)))
     writer = LogProcess(cfg.out, header, flush_every=block, engine=engine, block=block) if cfg.log else None

@@ -83,3 +83,19 @@ def test_synthetic_insect_walks_forward_in_mujoco(insect, tmp_path, capsys):
     net = tmp_path / "tripod.yaml"
     net.write_text(yaml.safe_dump(log.attrs["controller"]["spec"]))
     assert sorted(Oscillators(net).names) == sorted(log.attrs["controller"]["oscillators"])
+
+
+@pytest.mark.slow
+def test_synthetic_insect_stands_in_pybullet(insect, tmp_path):
+    """PyBullet's explicit joint damping made the scanned insect's legs diverge within
+    three steps; capped at the DoF's inertia / dt, the insect lands and stands."""
+    out = tmp_path / "stand.h5"
+    assert main(["simulate", str(insect / "model.sdf"), "--scene", "flat", "--duration", "0.3", "--out", str(out),
+                 "--no-progress"]) == 0
+    log = read_log(out)
+    assert log.attrs["status"] == "finished"
+    assert log.attrs["physics"]["pybullet_damping_capped"]
+    late = slice(len(log.times) // 2, None)
+    assert np.abs(log.data["joints/velocity"][late]).max() < 20
+    fz = log.data["contacts/normal_force"][late, :, 2].sum(1)
+    assert abs(fz.mean() / (log.attrs["total_mass"] * 9.81) - 1) < 0.1

@@ -164,6 +164,30 @@ class PyBulletEngine:
         else:
             self._add_ground()
         self.reset(start_q)
+        self._cap_damping()
+
+    def _cap_damping(self):
+        """PyBullet applies joint damping as an explicit torque −c q̇, which overshoots when
+        c dt exceeds the DoF's effective inertia I (and diverges past 2 I): a scanned insect's
+        1e-9 N m s on a leg of ~1e-13 kg m² blew up in three steps. Such DoFs get c = I / dt,
+        which removes the joint's velocity in one step -- what an implicit integrator (MuJoCo's)
+        does with any damping that large. The capped DoFs are listed in `damping_capped`."""
+        model = self.source.model
+        self.damping_capped: dict[str, float] = {}
+        if model is None:
+            return
+        c = np.array([d.damping for d in model.dofs], dtype=float)
+        if not (c > 0).any():
+            return
+        cols = np.flatnonzero(c > 0)
+        limit = self.effective_inertia(cols) / self.timestep
+        for col, damping, cap in zip(cols, c[cols], limit):
+            if damping > cap:
+                name = self.dof_names[col]
+                scale = self.u.torque if self._dof_type[name] == "hinge" else self.u.mass
+                pb.changeDynamics(self.body, int(self._dof_idx[col]), jointDamping=float(cap * scale),
+                                  physicsClientId=self.c)
+                self.damping_capped[name] = float(cap)
 
     def _lowest_point(self) -> float:
         zs = [pb.getAABB(self.body, i, physicsClientId=self.c)[0][2] for n, i in self._link_index.items()
