@@ -191,9 +191,10 @@ def _run(cfg, source, engine) -> RunResult:
             if problem:
                 status, message = "diverged", _diverged(float(steps.time[i]), problem)
                 raise DivergenceError(message)
+            if steps is not None:
+                obs = steps.row(len(steps) - 1)
             if error is not None:
                 raise error
-            obs = steps.row(len(steps) - 1)
             bar.n = round(obs.time, 6)
             elapsed = wallclock.perf_counter() - t0
             bar.set_postfix_str(f"{obs.time / max(elapsed, 1e-9):.2f}x real time", refresh=False)
@@ -201,6 +202,9 @@ def _run(cfg, source, engine) -> RunResult:
     except UserError as e:
         if status == "finished":
             status, message = "error", str(e)
+        raise
+    except BaseException as e:
+        status, message = "interrupted", f"the run stopped at t = {obs.time:.4f} s ({type(e).__name__})"
         raise
     finally:
         bar.close()
@@ -258,13 +262,13 @@ class _StepLoop:
         for t in times:
             try:
                 action = _controller_step(ctrl, t, obs)
-            except UserError as err:
+                self._command(action.position_names, action.torque_names)
+                self.apply(action)
+                e.step()
+                obs = e.observe()
+            except (UserError, KeyboardInterrupt) as err:  # log the steps so far, then stop
                 error = err
                 break
-            self._command(action.position_names, action.torque_names)
-            self.apply(action)
-            e.step()
-            obs = e.observe()
             observations.append(obs)
             states.append(ctrl.state())
             if not _all_finite(obs):

@@ -12,7 +12,7 @@ from scan2sim.exporters.units import gravity
 
 from ..scene import Physics, Scene
 from ..source import ModelSource
-from .base import Observation, Steps, place_ball
+from .base import Observation, place_ball
 
 SPHERE_HINGES = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 
@@ -375,24 +375,6 @@ class PyBulletEngine:
             obs.ball_angular_velocity = np.asarray(
                 pb.getLinkState(self.ball_body, 2, computeLinkVelocity=1, physicsClientId=c)[7])
         return obs
-
-    def run_plan(self, cols, q, qd, kp, kd, max_force):
-        """Targets set and observed each step (PyBullet has no cheaper path); no Action objects."""
-        cols = np.asarray(cols, dtype=int)
-        idx = self._dof_idx[cols].tolist()
-        s = self._dof_pos_scale[cols]
-        qs, qds = (np.asarray(q) * s).tolist(), (np.asarray(qd) * s).tolist()
-        gains = dict(positionGains=list(kp), velocityGains=list(kd),
-                     forces=(np.asarray(max_force) * self._dof_force_scale[cols]).tolist())
-        observations = []
-        for i in range(len(qs)):
-            pb.setJointMotorControlArray(self.body, idx, pb.POSITION_CONTROL, targetPositions=qs[i],
-                                         targetVelocities=qds[i], physicsClientId=self.c, **gains)
-            self.step()
-            observations.append(self.observe())
-            if not observations[-1].finite():
-                break
-        return Steps.stack(observations)
 
     def close(self):
         if self.c is not None:
