@@ -6,7 +6,8 @@ no decimation) and compared with the originals: Hausdorff (voxels), volume, wate
     python bench/bench_mesh_nmf.py --backend vtk
     python bench/bench_mesh_nmf.py --parts RFCoxa,RFFemur,Head
 
-Prints one row per part, the worst figures, the time of each stage and the peak
+Hausdorff: a rigorous upper bound both ways, within --radius (0.1 voxel) of the
+largest distance found (voxelize.directed_hausdorff). Prints one row per part, the worst figures, the time of each stage and the peak
 resident memory (getrusage: the largest of this process and of its workers)."""
 
 from __future__ import annotations
@@ -30,8 +31,9 @@ def main(argv=None) -> int:
     ap.add_argument("--data", default=str(NMF), help="the NeuroMechFly data folder")
     ap.add_argument("--volumes-only", action="store_true",
                     help="skip the Hausdorff comparison: watertight and volumes only")
-    ap.add_argument("--sampled", action="store_true",
-                    help="distances from dense samples only (upper bounds, no exact point-to-triangle pass)")
+    ap.add_argument("--no-thin", action="store_true", help="do not mark sheets thinner than a voxel")
+    ap.add_argument("--radius", type=float, default=0.1,
+                    help="covering radius (voxels) of the Hausdorff grids: the bound is within it of the largest found")
     args = ap.parse_args(argv)
     from scan2sim.exporters.sdf import read_sdf
     from scan2sim.exporters.units import MM_G
@@ -44,8 +46,12 @@ def main(argv=None) -> int:
     meshes = model_meshes(model, args.parts.split(",") if args.parts else None)
     times = {}
     t = time.perf_counter()
-    vol = voxelize_parts(meshes, VOXEL)
+    vol = voxelize_parts(meshes, VOXEL, thin_sheets=not args.no_thin)
     times["voxelize"] = time.perf_counter() - t
+    overlaps = sum("+" in n for n in vol.names.values())
+    print(f"{len(meshes)} parts, label volume {vol.labels.shape} (z, y, x) at {VOXEL * 1e6:g} um, "
+          f"{vol.labels.dtype}, {vol.labels.nbytes / 1e9:.2f} GB, {overlaps} overlap ids, backend {args.backend}",
+          flush=True)
     t = time.perf_counter()
     parts = surface.part_surfaces(None, vol.labels, vol.names, vol.spacing, args.workers, backend=args.backend)
     for m in parts.values():
@@ -55,46 +61,39 @@ def main(argv=None) -> int:
     opts = MeshOptions(keep_components=0, decimate_ratio=None, workers=args.workers, error_samples=50)
     done = {name: mesh for name, (mesh, *_rest) in finish_parts(parts, opts).items()}
     times["clean + repair"] = time.perf_counter() - t
+    del parts
     if args.volumes_only:
         print(f"{'part':<11} {'faces':>8} {'closed in':>9} {'holes':>5} {'4+edges':>7} {'wt out':>6} "
-              f"{'vol/orig':>8} {'vol/held':>8} {'given':>6}")
+              f"{'vol/orig':>8} {'shared':>6} {'thin':>6}")
         for name, m in done.items():
             r = vol.reports[name]
-            v0 = meshes[name].volume
             print(f"{name:<11} {len(m.faces):>8} {'yes' if r.closed else 'no':>9} {r.boundary_edges:>5} "
-                  f"{r.nonmanifold_edges:>7} {'yes' if m.is_watertight else 'NO':>6} {m.volume / v0:>8.4f} "
-                  f"{m.volume / (v0 * r.labelled / r.voxels):>8.4f} {r.given / r.voxels:>6.3f}")
+                  f"{r.nonmanifold_edges:>7} {'yes' if m.is_watertight else 'NO':>6} "
+                  f"{m.volume / meshes[name].volume:>8.4f} {r.shared / r.voxels:>6.3f} {r.thin / r.voxels:>6.4f}")
         print("time: " + ", ".join(f"{k} {v:.1f} s" for k, v in times.items()))
         return 0
     t = time.perf_counter()
-    rows = compare_parts(meshes, done, vol, exact=not args.sampled)
+    rows = compare_parts(meshes, done, vol, radius=args.radius, progress=True)
     times["compare"] = time.perf_counter() - t
-
-    print(f"{len(meshes)} parts, label volume {vol.labels.shape} (z, y, x) at {VOXEL * 1e6:g} um, "
-          f"{vol.labels.nbytes / 1e9:.2f} GB, backend {args.backend}"
-          + (", distances: sampled upper bounds" if args.sampled else ""))
     print(f"{'part':<11} {'faces':>8} {'closed in':>9} {'holes':>5} {'4+edges':>7} {'wt out':>6} "
-          f"{'vol/orig':>8} {'vol/held':>8} {'given':>6} {'H vox':>6} {'H back':>6} {'>2 vox':>7} {'H all':>6} "
-          f"{'mean':>6} {'gwn':>5}")
+          f"{'vol/orig':>8} {'shared':>6} {'thin':>6} {'H vox':>6} {'to':>6} {'back':>6} {'>2 vox':>8} {'exact':>6}")
     for c in rows:
         r = c.inside
         print(f"{c.name:<11} {c.faces:>8} {'yes' if r.closed else 'no':>9} {r.boundary_edges:>5} "
               f"{r.nonmanifold_edges:>7} {'yes' if c.watertight else 'NO':>6} {c.volume_ratio:>8.4f} "
-              f"{c.held_ratio:>8.4f} {r.given / r.voxels:>6.3f} {c.hausdorff:>6.2f} {c.hausdorff_back:>6.2f} "
-              f"{c.far_fraction:>7.2%} {c.hausdorff_all:>6.2f} "
-              f"{c.mean:>6.3f} {r.winding_fallback:>5}")
-    ok = [c for c in rows if c.watertight and c.hausdorff <= 2 and abs(c.held_ratio - 1) <= 0.03]
+              f"{r.shared / r.voxels:>6.3f} {r.thin / r.voxels:>6.4f} {c.hausdorff:>6.2f} {c.to_recovered.bound:>6.2f} "
+              f"{c.back.bound:>6.2f} {c.to_recovered.far:>8.5%} {c.to_recovered.exact + c.back.exact:>6}")
+    ok = [c for c in rows if c.watertight and c.hausdorff <= 2 and abs(c.volume_ratio - 1) <= 0.03]
     print(f"closed published meshes: {sum(c.inside.closed for c in rows)} of {len(rows)}")
     print(f"watertight out: {sum(c.watertight for c in rows)} of {len(rows)}; "
-          f"Hausdorff <= 2 voxels: {sum(c.hausdorff <= 2 for c in rows)} (recovered -> original: "
-          f"{sum(c.hausdorff_back <= 2 for c in rows)}; original -> recovered for 99.9 % of samples: "
-          f"{sum(c.far_fraction <= 1e-3 for c in rows)}); "
-          f"volume within 3 % of the original: {sum(abs(c.volume_ratio - 1) <= 0.03 for c in rows)}, "
-          f"of what the label volume holds: {sum(abs(c.held_ratio - 1) <= 0.03 for c in rows)}; all three: {len(ok)}")
-    print(f"worst: Hausdorff {max(c.hausdorff for c in rows):.2f} voxels "
-          f"({max(rows, key=lambda c: c.hausdorff).name}), with hidden surface {max(c.hausdorff_all for c in rows):.2f}; "
-          f"volume/original {min(c.volume_ratio for c in rows):.4f}..{max(c.volume_ratio for c in rows):.4f}, "
-          f"volume/held {min(c.held_ratio for c in rows):.4f}..{max(c.held_ratio for c in rows):.4f}")
+          f"two-way Hausdorff bound <= 2 voxels: {sum(c.hausdorff <= 2 for c in rows)} "
+          f"(original -> recovered {sum(c.to_recovered.bound <= 2 for c in rows)}, "
+          f"recovered -> original {sum(c.back.bound <= 2 for c in rows)}); "
+          f"volume within 3 % of the original: {sum(abs(c.volume_ratio - 1) <= 0.03 for c in rows)}; "
+          f"all three: {len(ok)} of {len(rows)}")
+    worst = max(rows, key=lambda c: c.hausdorff)
+    print(f"worst: Hausdorff {worst.hausdorff:.2f} voxels ({worst.name}); "
+          f"volume/original {min(c.volume_ratio for c in rows):.4f}..{max(c.volume_ratio for c in rows):.4f}")
     peak = max(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)
     print("time: " + ", ".join(f"{k} {v:.1f} s" for k, v in times.items())
           + f"; total {sum(times.values()):.1f} s; peak RSS {peak / 1e6:.2f} GB")

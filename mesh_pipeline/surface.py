@@ -184,7 +184,8 @@ def mask_field(mask: np.ndarray) -> np.ndarray:
 
 def nearest_labels(labels: np.ndarray, mask: np.ndarray, reach: int = 3) -> np.ndarray:
     """Every voxel within `reach` of the body gets the label of the nearest labelled
-    body voxel (so grey-value partial volumes outside belong to a part)."""
+    body voxel (so grey-value partial volumes outside belong to a part). An overlap
+    id spreads like any other: the voxels it reaches belong to every part it lists."""
     from scipy import ndimage
     lab = np.where(mask, labels, 0)
     if not lab.any():
@@ -195,50 +196,58 @@ def nearest_labels(labels: np.ndarray, mask: np.ndarray, reach: int = 3) -> np.n
     return out
 
 
-def _part_job(k: int, box: tuple[slice, slice, slice]):
+def _part_job(name: str, ids: list[int], box: tuple[slice, slice, slice]):
+    from .labels import member_mask
     field, lab = _SHARED["field"], _SHARED["labels"]
+    mine = member_mask(lab[box], ids)
     if field is None:
-        fk = np.where(lab[box] == k, np.float32(0.5), np.float32(-0.5))
+        fk = np.where(mine, np.float32(0.5), np.float32(-0.5))
     else:
         f = field[box]
-        inside_other = (lab[box] != k) & (f > 0)
         # Mirroring the field in a neighbour part puts the shared face exactly halfway,
         # seen the same from both sides (t_k + t_j = 1), so adjacent parts meet without gap or overlap.
-        fk = np.where(inside_other, -f, f)
+        # Overlap voxels are "mine" for every part they list, so overlapping parts keep their overlap.
+        fk = np.where(~mine & (f > 0), -f, f)
+    del mine
     fk = np.pad(fk, 1, constant_values=-1.0)
     verts, faces = _mc(fk, 0.0, _SHARED.get("backend", "lewiner"))
     verts += np.array([s.start for s in box], float) - 1.0
-    return k, verts, faces
+    return name, verts, faces
 
 
 def part_surfaces(field: np.ndarray | None, labels: np.ndarray, names: dict[int, str], spacing,
                   workers: int = 2, progress: bool = True, backend: str = "lewiner") -> dict[str, trimesh.Trimesh]:
-    """One surface per label id in `names` (level 0 of `field`, split where labels meet).
+    """One surface per part in `names` (level 0 of `field`, split where labels meet).
+    An overlap entry ("A3+A4", see labels.py) adds its voxels to each part it lists.
     With `field` None the labels alone decide (the surface of `mask_field(labels > 0)`),
     and no volume-sized float copy is made."""
     from scipy import ndimage
+
+    from .labels import check_names, part_ids
+    check_names(names, "names table")
     present = ndimage.find_objects(labels if field is None else np.where(field > 0, labels, 0).astype(np.int32))
     jobs = []
-    for k, name in sorted(names.items()):
-        if k <= 0 or k > len(present) or present[k - 1] is None:
-            raise UserError(f"part {name!r} (label {k}) has no voxel in the body; "
+    for name, ids in part_ids(names).items():
+        boxes = [present[k - 1] for k in ids if 0 < k <= len(present) and present[k - 1] is not None]
+        if not boxes:
+            raise UserError(f"part {name!r} (label {ids[0]}) has no voxel in the body; "
                             "remove it from the names table or check the threshold")
-        box = tuple(slice(max(0, s.start - 2), min(n, s.stop + 2)) for s, n in zip(present[k - 1], labels.shape))
-        jobs.append((k, box))
+        box = tuple(slice(max(0, min(b[d].start for b in boxes) - 2), min(n, max(b[d].stop for b in boxes) + 2))
+                    for d, n in enumerate(labels.shape))
+        jobs.append((name, ids, box))
     _check_backend(backend)
     _SHARED.update(field=field, labels=labels, backend=backend)
     out: dict[str, trimesh.Trimesh] = {}
     try:
         bar = tqdm(total=len(jobs), desc="part surfaces", unit="part", file=sys.stderr, disable=not progress)
         if workers <= 1:
-            results = (_part_job(k, b) for k, b in jobs)
-            for k, v, f in results:
-                out[names[k]] = to_trimesh(v, f, spacing)
+            for name, v, f in (_part_job(*job) for job in jobs):
+                out[name] = to_trimesh(v, f, spacing)
                 bar.update()
         else:
             with _pool(workers) as pool:
-                for k, v, f in (fut.result() for fut in [pool.submit(_part_job, k, b) for k, b in jobs]):
-                    out[names[k]] = to_trimesh(v, f, spacing)
+                for name, v, f in (fut.result() for fut in [pool.submit(_part_job, *job) for job in jobs]):
+                    out[name] = to_trimesh(v, f, spacing)
                     bar.update()
         bar.close()
     finally:

@@ -378,7 +378,7 @@ def read_names(path: str | Path) -> dict[int, str]:
             dialect = "excel-tab" if "\t" in text else "excel"
             items = [(r[0], r[1]) for r in csv.reader(text.splitlines(), dialect=dialect)
                      if len(r) >= 2 and r[0].strip().lstrip("-").isdigit()]
-        names = {int(k): SEP.join(str(p).strip() for p in v) if isinstance(v, list) else str(v).strip()
+        names = {int(k): SEP.join(str(p).strip() for p in (v if isinstance(v, list) else str(v).split(SEP)))
                  for k, v in items}
     except (ValueError, KeyError, TypeError) as e:
         raise UserError(f"{path}: cannot read the names table ({e}); write JSON {{\"1\": \"Thorax\"}} or CSV id,name") from None

@@ -10,7 +10,13 @@ voxel centres on it. A column whose sum does not come back to zero crossed a
 hole and casts no vote. The voxel is inside when most of the valid axes say so;
 where the valid axes tie or none is valid, the generalized winding number
 (Jacobson et al. 2013: the solid angle of the whole mesh seen from the point,
-over 4 pi) decides."""
+over 4 pi) decides.
+
+Parts that overlap keep their overlap: a voxel inside several parts gets an
+overlap id whose names-table entry lists them all ("A3+A4", see labels.py).
+Surface thinner than a voxel (a wing's membrane) holds no voxel centre, so the
+voxels it passes through with no inside voxel around them are marked too and the
+sheet survives one voxel thick."""
 
 from __future__ import annotations
 
@@ -44,10 +50,10 @@ class InsideReport:
     """Voxels where the valid axes did not all agree."""
     winding_fallback: int
     """Voxels decided by the generalized winding number (tie or no valid axis)."""
-    labelled: int = 0
-    """Voxels carrying this part's id in the label volume."""
-    given: int = 0
-    """Voxels inside this part that went to a smaller part overlapping it."""
+    thin: int = 0
+    """Voxels added for surface thinner than a voxel (included in `voxels`)."""
+    shared: int = 0
+    """Voxels also inside another part (they carry an overlap id)."""
 
 
 @dataclass
@@ -126,18 +132,24 @@ def _column_crossings(tri: np.ndarray, axis: int, shape_pqd: tuple[int, int, int
 
 
 def _axis_votes(tri: np.ndarray, shape_xyz: tuple[int, int, int], axis: int):
-    """(winding number != 0 at each voxel centre, column valid) for rays along `axis`, as (x, y, z) arrays."""
+    """(winding number != 0 at each voxel centre, column valid, column crosses the surface)
+    for rays along `axis`, as (x, y, z) arrays. A column that crosses nothing is not
+    counted valid: in an open seam (mirrored halves that do not quite meet) it would
+    outvote the one axis that runs across the seam through the body."""
     p_ax, q_ax = [(1, 2), (2, 0), (0, 1)][axis]
     n_p, n_q, n_d = shape_xyz[p_ax], shape_xyz[q_ax], shape_xyz[axis]
     counts = np.zeros((n_p, n_q, n_d + 1), np.int16)
+    crossed = np.zeros((n_p, n_q), bool)
     for ip, iq, k, s in _column_crossings(tri, axis, (n_p, n_q, n_d)):
         np.add.at(counts, (ip, iq, k), s)
+        crossed[ip, iq] = True
     np.cumsum(counts, axis=2, out=counts)
-    valid = counts[:, :, -1] == 0
+    valid = (counts[:, :, -1] == 0) & crossed
     inside = counts[:, :, :-1] != 0
     # Back to (x, y, z) axis order.
     order = np.argsort([p_ax, q_ax, axis])
-    return inside.transpose(order), np.expand_dims(valid, 2).transpose(order)
+    return (inside.transpose(order), np.expand_dims(valid, 2).transpose(order),
+            np.expand_dims(crossed, 2).transpose(order))
 
 
 def winding_number(mesh_vertices: np.ndarray, faces: np.ndarray, points: np.ndarray,
@@ -158,68 +170,152 @@ def winding_number(mesh_vertices: np.ndarray, faces: np.ndarray, points: np.ndar
     return out
 
 
-def inside_voxels(mesh: trimesh.Trimesh, name: str, origin, h: float, shape_zyx) -> tuple[np.ndarray, InsideReport]:
-    """Boolean (z, y, x) mask of the voxel centres `origin + index * h` inside `mesh`."""
-    g = (np.asarray(mesh.vertices, float) - np.asarray(origin, float)) / h
+_NUDGE = np.array([3.1e-5, 4.7e-5, 5.9e-5])
+"""Voxel units: far below any distance that matters, and not a multiple of a round step."""
+
+
+def inside_voxels(mesh: trimesh.Trimesh, name: str, origin, h: float, shape_zyx,
+                  thin_sheets: bool = False) -> tuple[np.ndarray, InsideReport]:
+    """Boolean (z, y, x) mask of the voxel centres `origin + index * h` inside `mesh`;
+    with `thin_sheets`, plus the voxels of surface thinner than a voxel (see _mark_thin)."""
+    # A tiny shift keeps voxel centres off planes the mesh is built on: published
+    # halves mirrored at the sagittal plane meet in open seams there, and a ray run
+    # exactly along such a seam misses both halves.
+    g = (np.asarray(mesh.vertices, float) - np.asarray(origin, float)) / h - _NUDGE
     tri = g[np.asarray(mesh.faces)]
     shape_xyz = tuple(int(v) for v in shape_zyx[::-1])
     votes = np.zeros(shape_xyz, np.uint8)
     valid = np.zeros(shape_xyz, np.uint8)
+    empty = np.zeros(shape_xyz, bool)
     for axis in range(3):
-        ins, ok = _axis_votes(tri, shape_xyz, axis)
+        ins, ok, hit = _axis_votes(tri, shape_xyz, axis)
         votes += ins & ok
         valid += ok
+        empty |= ~hit
     inside = 2 * votes > valid
     disputed = int(((votes > 0) & (votes < valid)).sum())
-    # A tie: one valid axis each way, or none valid at all.
-    idx = np.nonzero(2 * votes == valid)
+    # A tie: one valid axis each way, or every column through the voxel crossed a
+    # hole. Where no column that meets the surface is valid but one meets nothing,
+    # the voxel is outside (inside stays False).
+    idx = np.nonzero((2 * votes == valid) & ((valid > 0) | ~empty))
+    del empty
     if len(idx[0]):
         pts = np.stack(idx, 1).astype(float)
         w = winding_number(g, np.asarray(mesh.faces), pts)
         inside[idx] = np.abs(w) > 0.5
+    thin = _mark_thin(g, np.asarray(mesh.faces), inside) if thin_sheets else 0
     closed, boundary, nonmanifold = _edges_report(mesh)
     mask = inside.transpose(2, 1, 0)
-    return mask, InsideReport(name, closed, boundary, nonmanifold, int(mask.sum()), disputed, len(idx[0]))
+    return mask, InsideReport(name, closed, boundary, nonmanifold, int(mask.sum()), disputed, len(idx[0]), thin)
+
+
+def surface_grid(vertices: np.ndarray, faces: np.ndarray, radius: float, chunk: int = 2_000_000):
+    """Yield (triangle index, points) chunks covering every triangle with a
+    barycentric grid fine enough that each point of the surface lies within
+    `radius` of a grid point: a triangle with longest edge L split n times into
+    n^2 copies of itself scaled 1/n has every point within L / (n sqrt 3) of a
+    corner (min_i |p - v_i|^2 <= sum_i l_i |p - v_i|^2 = sum_{i<j} l_i l_j |v_i - v_j|^2 <= L^2 / 3)."""
+    tri = vertices[faces]
+    longest = np.sqrt(np.max([((tri[:, i] - tri[:, (i + 1) % 3]) ** 2).sum(1) for i in range(3)], 0))
+    n_t = np.maximum(1, np.ceil(longest / (np.sqrt(3) * radius))).astype(np.int64)
+    for n in np.unique(n_t):
+        sel = np.nonzero(n_t == n)[0]
+        i, j = np.nonzero(np.add.outer(np.arange(n + 1), np.arange(n + 1)) <= n)
+        w = np.stack([n - i - j, i, j], 1) / n
+        step = max(1, chunk // len(w))
+        for s in range(0, len(sel), step):
+            t = sel[s:s + step]
+            yield t, np.einsum("mk,tkd->tmd", w, tri[t])
+
+
+_AROUND = np.array(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1], indexing="ij")).reshape(3, -1).T
+
+
+def _mark_thin(g: np.ndarray, faces: np.ndarray, inside: np.ndarray, reach: float = 1.25) -> int:
+    """Set `inside` (x, y, z) for the voxels holding a point of the surface (grid
+    units) with no inside voxel centre within `reach`; returns how many. 1.25 > the
+    sqrt(1.5) a point on a flat face can be from the nearest centre inside it, so a
+    well-resolved part gains nothing; a sheet thinner than a voxel gains one voxel."""
+    shape = np.array(inside.shape)
+    add = np.zeros(inside.shape, bool)
+    for _, pts in surface_grid(g, faces, 0.3):
+        p = pts.reshape(-1, 3)
+        v = np.clip(np.round(p).astype(np.int64), 0, shape - 1)
+        # A point in an inside voxel is within sqrt(3) / 2 of its centre: settled.
+        rest = ~inside[tuple(v.T)]
+        p, v = p[rest], v[rest]
+        near = np.zeros(len(p), bool)
+        for off in _AROUND:
+            c = v + off
+            ok = np.all((c >= 0) & (c < shape), 1)
+            c = np.clip(c, 0, shape - 1)
+            near |= ok & inside[tuple(c.T)] & (((c - p) ** 2).sum(1) <= reach ** 2)
+        add[tuple(v[~near].T)] = True
+    add &= ~inside
+    inside |= add
+    return int(add.sum())
 
 
 def voxelize_parts(meshes: dict[str, trimesh.Trimesh], voxel_size: float, pad: int = 2,
-                   progress: bool = True) -> LabelVolume:
-    """One label volume (ids 1..n in the order given) on a common grid of cubic
-    voxels of `voxel_size` (m) covering all `meshes` (model frame, metres).
-
-    A voxel inside two parts goes to the smaller part: published segments overlap
-    where they meet (a coxa's head sits inside the thorax's socket), and a voxel
-    given away costs the small part a larger share of its volume than the big one."""
+                   progress: bool = True, thin_sheets: bool = True) -> LabelVolume:
+    """One label volume on a common grid of cubic voxels of `voxel_size` (m)
+    covering all `meshes` (model frame, metres): ids 1..n for the parts in the
+    order given, then one overlap id per set of parts that share voxels (published
+    segments overlap where they meet: a coxa's head sits inside the thorax's
+    socket), named by labels.overlap_name. 8-bit while the ids fit, else 16-bit."""
+    from .labels import SEP
     if not meshes:
         raise UserError("voxelize: no mesh given")
-    if len(meshes) > 65535:
-        raise UserError("voxelize: more than 65535 parts do not fit a 16-bit label volume")
+    bad = [n for n in meshes if SEP in n]
+    if bad:
+        raise UserError(f"voxelize: part name {bad[0]!r} contains {SEP!r}, which the names table reserves "
+                        "for overlapping parts; rename the part")
     h = float(voxel_size)
     lo = np.min([m.bounds[0] for m in meshes.values()], axis=0)
     hi = np.max([m.bounds[1] for m in meshes.values()], axis=0)
     origin = (np.floor(lo / h) - pad) * h
     shape_xyz = (np.ceil((hi - origin) / h) + pad + 1).astype(int)
-    dtype = np.uint8 if len(meshes) < 255 else np.uint16
-    masks = []
+    labels = np.zeros(tuple(shape_xyz[::-1]), np.uint8 if len(meshes) < 255 else np.uint16)
+    sets = [frozenset(range(k, k + 1)) for k in range(len(meshes) + 1)]
+    sets[0] = frozenset()
+    index = {m: k for k, m in enumerate(sets)}
+    reports = {}
     for k, (name, mesh) in enumerate(tqdm(meshes.items(), desc="voxelize", unit="part", file=sys.stderr,
                                           disable=not progress), start=1):
         if len(mesh.faces) == 0:
             raise UserError(f"voxelize: part {name!r} has no faces")
         a = np.maximum(np.floor((mesh.bounds[0] - origin) / h).astype(int) - 1, 0)
         b = np.minimum(np.ceil((mesh.bounds[1] - origin) / h).astype(int) + 2, shape_xyz)
-        mask, rep = inside_voxels(mesh, name, origin + a * h, h, tuple((b - a)[::-1]))
+        mask, rep = inside_voxels(mesh, name, origin + a * h, h, tuple((b - a)[::-1]), thin_sheets)
         if rep.voxels == 0:
             raise UserError(f"voxelize: part {name!r} holds no voxel centre at {h * 1e6:g} um; "
                             "use a smaller voxel size or leave the part out")
-        masks.append((k, name, tuple(slice(int(s), int(e)) for s, e in zip(a[::-1], b[::-1])), mask, rep))
-    labels = np.zeros(tuple(shape_xyz[::-1]), dtype)
-    for k, _, box, mask, _ in sorted(masks, key=lambda t: -t[4].voxels):
-        labels[box][mask] = k
-    reports = {}
-    for k, name, box, mask, rep in masks:
-        n = int(np.count_nonzero(labels[box][mask] == k))
-        reports[name] = InsideReport(**{**rep.__dict__, "labelled": n, "given": rep.voxels - n})
-    names = {k: name for k, name, *_ in masks}
+        reports[name] = rep
+        box = labels[tuple(slice(int(s), int(e)) for s, e in zip(a[::-1], b[::-1]))]
+        old = box[mask]
+        lut = np.zeros(len(sets), np.int64)
+        for e in np.unique(old):
+            key = sets[e] | {k}
+            if key not in index:
+                index[key] = len(sets)
+                sets.append(key)
+            lut[e] = index[key]
+        if len(sets) > np.iinfo(labels.dtype).max + 1:
+            if len(sets) > 65536:
+                raise UserError("voxelize: more than 65535 parts and overlaps do not fit a 16-bit label volume")
+            labels = labels.astype(np.uint16)
+            box = labels[tuple(slice(int(s), int(e)) for s, e in zip(a[::-1], b[::-1]))]
+        box[mask] = lut[old]
+    part_names = list(meshes)
+    names = {k: SEP.join(part_names[i - 1] for i in sorted(m)) for k, m in enumerate(sets) if k}
+    counts = np.zeros(len(sets), np.int64)
+    for z0 in range(0, labels.shape[0], 32):
+        counts += np.bincount(labels[z0:z0 + 32].ravel(), minlength=len(sets))
+    for k, m in enumerate(sets):
+        if len(m) > 1:
+            for i in m:
+                r = reports[part_names[i - 1]]
+                reports[r.name] = InsideReport(**{**r.__dict__, "shared": r.shared + int(counts[k])})
     return LabelVolume(labels, names, (h, h, h), tuple(float(v) for v in origin), reports)
 
 
@@ -245,6 +341,96 @@ def model_meshes(model, names=None) -> dict[str, trimesh.Trimesh]:
 
 
 @dataclass(frozen=True)
+class Directed:
+    """Directed Hausdorff distance from surface A to surface B, voxels."""
+
+    bound: float
+    """An upper bound of max over A of dist(., B): rigorous (see directed_hausdorff)."""
+    worst: float
+    """The largest distance found at one point of A (exact there when over the threshold)."""
+    far: float
+    """Share of A's vertices and grid points farther than the threshold from B (upper bounds)."""
+    points: int
+    """Points of A queried."""
+    exact: int
+    """Of those, measured exactly (point to triangle) because their bound exceeded the threshold."""
+
+
+def _exact(tree, owner: np.ndarray, tri: np.ndarray, pts: np.ndarray, bound: np.ndarray, cover: float) -> np.ndarray:
+    """Exact distance from `pts` to the triangles `tri`, given upper bounds `bound`:
+    a triangle within `bound` of a point has a grid sample within `bound + cover` of it
+    (`cover` the grid's covering radius), so only the owners of those samples are measured."""
+    out = bound.copy()
+    step = 256
+    for s in range(0, len(pts), step):
+        p, r = pts[s:s + step], bound[s:s + step] + cover + 1e-9
+        pairs = [(i, np.unique(owner[lst])) for i, lst in enumerate(tree.query_ball_point(p, r, workers=-1))]
+        pi = np.concatenate([np.full(len(t), i) for i, t in pairs])
+        ti = np.concatenate([t for _, t in pairs])
+        closest = trimesh.triangles.closest_point(tri[ti], p[pi])
+        d = np.linalg.norm(closest - p[pi], axis=1)
+        np.minimum.at(out[s:s + step], pi, d)
+    return out
+
+
+def directed_hausdorff(a: trimesh.Trimesh, b: trimesh.Trimesh, radius: float = 0.1, threshold: float = 2.0,
+                       max_exact: int = 200_000) -> Directed:
+    """max over the surface A of dist(p, B), bounded from above; both meshes in voxel units.
+
+    The distance from p to the nearest of B's dense samples (vertices and a
+    barycentric grid, all on B) bounds dist(p, B) from above; where that bound
+    exceeds `threshold - radius` the exact point-to-triangle distance replaces it
+    (at most `max_exact` points, the rest keep their bound). dist(., B) is
+    1-Lipschitz, so over a triangle of A it is at most the largest bound at its
+    corners plus L / sqrt 3 (L its longest edge, see surface_grid); triangles where
+    that exceeds the largest corner bound plus `radius` are covered by a grid whose
+    points are within `radius` of every point, and bounded by the grid's largest
+    bound plus `radius`. The result is the largest of these triangle bounds."""
+    from scipy.spatial import cKDTree
+    cover = 0.2
+    vb, fb = np.asarray(b.vertices, float), np.asarray(b.faces)
+    grid = [(t, p) for t, p in surface_grid(vb, fb, cover)]
+    tree = cKDTree(np.concatenate([p.reshape(-1, 3) for _, p in grid]))
+    owner = np.concatenate([np.repeat(t, p.shape[1]) for t, p in grid])
+    del grid
+    btri = vb[fb]
+    budget = [max_exact]
+
+    def bounds(pts):
+        d = tree.query(pts, workers=-1)[0]
+        sel = np.nonzero(d > threshold - radius)[0][:budget[0]]
+        if len(sel):
+            d[sel] = _exact(tree, owner, btri, pts[sel], d[sel], cover)
+            budget[0] -= len(sel)
+        return d, len(sel)
+
+    va, fa = np.asarray(a.vertices), np.asarray(a.faces)
+    dv, n_exact = bounds(va)
+    tri = va[fa]
+    longest = np.sqrt(np.max([((tri[:, i] - tri[:, (i + 1) % 3]) ** 2).sum(1) for i in range(3)], 0))
+    del tri
+    tri_bound = dv[fa].max(1) + longest / np.sqrt(3)
+    worst = float(dv.max(initial=0))
+    n_points, n_far = len(dv), int((dv > threshold).sum())
+    todo = np.nonzero(tri_bound > worst + radius)[0]
+    bound = float(np.delete(tri_bound, todo).max(initial=0))
+    # Coarse grids first: most triangles are settled before the finest grid.
+    for r in (4 * radius, 2 * radius, radius):
+        level = np.zeros(len(todo))
+        for t, pts in surface_grid(va, fa[todo], r):
+            d, e = bounds(pts.reshape(-1, 3))
+            n_exact += e
+            n_points += len(d)
+            n_far += int((d > threshold).sum())
+            level[t] = d.reshape(len(t), -1).max(1) + r
+        worst = max(worst, float((level - r).max(initial=0)))
+        keep = level > worst + radius if r > radius else np.zeros(len(todo), bool)
+        bound = max(bound, float(level[~keep].max(initial=0)))
+        todo = todo[keep]
+    return Directed(bound, worst, n_far / max(1, n_points), n_points, n_exact)
+
+
+@dataclass(frozen=True)
 class PartComparison:
     """One part after mesh -> label volume -> surface -> clean -> repair, against its original."""
 
@@ -253,90 +439,49 @@ class PartComparison:
     watertight: bool
     volume_ratio: float
     """Volume out / volume of the original mesh."""
-    held_ratio: float
-    """Volume out / the original's volume less its voxels given to an overlapping smaller part."""
-    hausdorff: float
-    """Symmetric Hausdorff distance (voxels) over the surface not hidden inside a neighbour."""
-    hausdorff_all: float
-    """The same over the whole surface, hidden parts included (voxels; an upper bound there)."""
-    mean: float
-    """Mean distance both ways (voxels)."""
-    hausdorff_back: float
-    """Largest distance (voxels) from the recovered surface, shared faces left out, to the original."""
-    far_fraction: float
-    """Share of the original's unhidden surface samples more than 2 voxels from the recovered surface."""
+    to_recovered: Directed
+    """Original -> recovered."""
+    back: Directed
+    """Recovered -> original."""
     inside: InsideReport
 
+    @property
+    def hausdorff(self) -> float:
+        """Two-way Hausdorff distance, voxels: an upper bound, within `radius` of the largest found."""
+        return max(self.to_recovered.bound, self.back.bound)
 
-def _dense_points(mesh: trimesh.Trimesh, h: float, per_voxel2: float, seed: int) -> np.ndarray:
-    n = int(min(5_000_000, max(1000, mesh.area / h ** 2 * per_voxel2)))
-    return np.concatenate([mesh.vertices, mesh.triangles_center, trimesh.sample.sample_surface(mesh, n, seed=seed)[0]])
 
-
-def _distances(a_pts: np.ndarray, b: trimesh.Trimesh, h: float, refine: np.ndarray) -> np.ndarray:
-    """Distance from points to surface `b`, from above: the nearest of b's vertices,
-    face centres and area samples (about 0.25 voxel apart); for the points that are
-    then over 2 voxels away (where the 2-voxel verdict is decided) and `refine`
-    the exact point-to-triangle distance, in batches to bound trimesh's memory."""
-    from scipy.spatial import cKDTree
-    d, _ = cKDTree(_dense_points(b, h, 16.0, 1)).query(a_pts, workers=-1)
-    far = np.nonzero((d > 2 * h) & refine)[0]
-    for s in range(0, len(far), 256):
-        sel = far[s:s + 256]
-        _, exact, _ = trimesh.proximity.closest_point(b, a_pts[sel])
-        d[sel] = np.minimum(d[sel], exact)
-    return d
+def _in_voxels(mesh: trimesh.Trimesh, origin: np.ndarray, h: float) -> trimesh.Trimesh:
+    return trimesh.Trimesh((np.asarray(mesh.vertices) - origin) / h, mesh.faces, process=False)
 
 
 def compare_parts(originals: dict[str, trimesh.Trimesh], recovered: dict[str, trimesh.Trimesh],
-                  volume: LabelVolume, exact: bool = True) -> list[PartComparison]:
-    """Hausdorff and volume of every recovered part against its original. Surface
-    of an original that lies in voxels given to another part (overlapping meshes)
-    cannot come back from one label volume; `hausdorff` leaves it out, and the
-    faces a recovered part shares with a neighbour, `hausdorff_all` keeps both.
-    `exact` False keeps the sampled upper bounds everywhere (much faster where
-    much of a surface is far from the other)."""
+                  volume: LabelVolume, radius: float = 0.1, progress: bool = False) -> list[PartComparison]:
+    """Two-way Hausdorff (directed_hausdorff both ways, voxels) and volume of every
+    recovered part against its original."""
     h = volume.spacing[0]
     origin = np.asarray(volume.origin)
-    ids = {v: k for k, v in volume.names.items()}
     out = []
-    for name, orig in originals.items():
+    for name, orig in tqdm(originals.items(), desc="compare", unit="part", file=sys.stderr, disable=not progress):
         rec = recovered[name]
-        k = ids[name]
-        a = _dense_points(orig, h, 2.0, 2)
-        b = _dense_points(rec, h, 2.0, 3)
-        ia = np.clip(np.round((a - origin) / h).astype(int)[:, ::-1], 0, np.array(volume.labels.shape) - 1)
-        lab_a = volume.labels[tuple(ia.T)]
-        hidden_a = (lab_a != 0) & (lab_a != k)
-        # A recovered point is on a shared face when the voxels around it hold another part.
-        hidden_b = np.zeros(len(b), bool)
-        for off in np.array(np.meshgrid([-0.5, 0.5], [-0.5, 0.5], [-0.5, 0.5])).T.reshape(-1, 3):
-            ib = np.clip(np.round((b - origin) / h + off).astype(int)[:, ::-1], 0, np.array(volume.labels.shape) - 1)
-            lab_b = volume.labels[tuple(ib.T)]
-            hidden_b |= (lab_b != 0) & (lab_b != k)
-        da = _distances(a, rec, h, ~hidden_a & exact) / h
-        db = _distances(b, orig, h, ~hidden_b & exact) / h
-        rep = volume.reports[name]
-        v0 = orig.volume
-        out.append(PartComparison(
-            name, len(rec.faces), bool(rec.is_watertight), rec.volume / v0,
-            rec.volume / (v0 * rep.labelled / rep.voxels),
-            float(max(da[~hidden_a].max(initial=0), db[~hidden_b].max(initial=0))),
-            float(max(da.max(), db.max())), float(np.concatenate([da, db]).mean()),
-            float(db[~hidden_b].max(initial=0)), float(np.mean(da[~hidden_a] > 2.0)), rep))
+        a, b = _in_voxels(orig, origin, h), _in_voxels(rec, origin, h)
+        out.append(PartComparison(name, len(rec.faces), bool(rec.is_watertight), rec.volume / orig.volume,
+                                  directed_hausdorff(a, b, radius), directed_hausdorff(b, a, radius),
+                                  volume.reports[name]))
     return out
 
 
 def roundtrip(meshes: dict[str, trimesh.Trimesh], voxel_size: float, workers: int = 2, smooth: int = 0,
-              progress: bool = True) -> tuple[LabelVolume, dict[str, trimesh.Trimesh], list[PartComparison]]:
+              progress: bool = True, backend: str = "lewiner"
+              ) -> tuple[LabelVolume, dict[str, trimesh.Trimesh], list[PartComparison]]:
     """Voxelize `meshes` into one label volume, run it back through the pipeline
     (per-label surfaces -> clean -> repair, no decimation) and compare."""
     from . import surface
     from .pipeline import MeshOptions, finish_parts
     vol = voxelize_parts(meshes, voxel_size, progress=progress)
-    parts = surface.part_surfaces(None, vol.labels, vol.names, vol.spacing, workers, progress)
+    parts = surface.part_surfaces(None, vol.labels, vol.names, vol.spacing, workers, progress, backend)
     for m in parts.values():
         m.apply_translation(vol.origin)
     opts = MeshOptions(keep_components=0, smooth=smooth, decimate_ratio=None, workers=workers, error_samples=50)
     done = {name: mesh for name, (mesh, *_rest) in finish_parts(parts, opts, progress).items()}
-    return vol, done, compare_parts(meshes, done, vol)
+    return vol, done, compare_parts(meshes, done, vol, progress=progress)
