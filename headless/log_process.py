@@ -102,6 +102,10 @@ class LogProcess:
     def append_steps(self, steps, controller_state=None):
         self._conn.send(("steps", (steps, controller_state)))
 
+    def note(self, key: str, value):
+        """An extra root attribute of the log."""
+        self._conn.send(("note", (key, value)))
+
     def close(self, status: str = "finished", message: str = ""):
         if not self.pid:
             return
@@ -138,6 +142,8 @@ def _child(conn, path, header, flush_every, engine, slots):
                 return
             if kind == "steps":
                 writer.append_steps(*payload)
+            elif kind == "note":
+                writer.note(*payload)
             elif kind == "raw":
                 k, n, small, state = payload
                 raw = {key: a[:n] for key, a in slots[k].items()}

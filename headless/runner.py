@@ -167,6 +167,8 @@ def _run(cfg, source, engine) -> RunResult:
                     ctrl.state_widths())
     block = max(1, int(round(cfg.flush_interval / dt)))
     writer = LogProcess(cfg.out, header, flush_every=block, engine=engine, block=block) if cfg.log else None
+    if writer and getattr(engine, "ground_height", None) is not None:
+        writer.note("ground_height", float(engine.ground_height))
     held = [n for n in engine.dof_names if n not in tether or cfg.scene.holds_tether]
     loop = _StepLoop(engine, ctrl, apply, start, held, writer)
     bar = tqdm(total=round(duration, 6), unit="sim s", disable=not cfg.progress, leave=False,

@@ -99,3 +99,6 @@ def test_synthetic_insect_stands_in_pybullet(insect, tmp_path):
     assert np.abs(log.data["joints/velocity"][late]).max() < 20
     fz = log.data["contacts/normal_force"][late, :, 2].sum(1)
     assert abs(fz.mean() / (log.attrs["total_mass"] * 9.81) - 1) < 0.1
+    points = log.data["contacts/point"][late].reshape(-1, 3)
+    size = read_model(insect / "model.json").extent()
+    assert abs(np.nanmedian(points[:, 2]) - log.attrs["ground_height"]) < 0.01 * size  # the floor the log names

@@ -212,6 +212,7 @@ class MuJoCoEngine:
                          "position": [float(v) for v in centre]}
         else:
             z = self._lowest_point()
+            self.ground_height = z
             world.add_geom(name="scan2sim_floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 1],
                            pos=[0, 0, z * L], friction=[scene.friction, 0, 0], condim=3,
                            contype=SCENE_TYPE, conaffinity=SCENE_AFFINITY)
