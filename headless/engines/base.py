@@ -38,21 +38,8 @@ OBS_FIELDS = ("q", "qd", "tau", "link_pos", "link_quat", "contact_normal", "cont
 
 
 @dataclass
-class Steps:
-    """Observations of consecutive steps: Observation's fields with a leading step axis."""
-
-    time: np.ndarray
-    q: np.ndarray
-    qd: np.ndarray
-    tau: np.ndarray
-    link_pos: np.ndarray
-    link_quat: np.ndarray
-    contact_normal: np.ndarray
-    contact_friction: np.ndarray
-    contact_point: np.ndarray
-    com: np.ndarray
-    ball_rotation: np.ndarray | None = None
-    ball_angular_velocity: np.ndarray | None = None
+class Steps(Observation):
+    """Observations of consecutive steps: every field of Observation with a leading step axis."""
 
     def __len__(self) -> int:
         return len(self.time)
