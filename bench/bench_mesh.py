@@ -296,7 +296,7 @@ def main(argv=None) -> int:
     try:
         for z, img in enumerate(data):
             tifffile.imwrite(tmp / f"s{z:04d}.tif", img)
-        del data
+        del data, img  # the loop variable is a view that keeps the whole volume alive
         if args.bin > 1:
             # First, while the process holds nothing else, so its peak is the route's own.
             print(f"-- binned route, bin {args.bin} (streamed from the TIFF folder)", flush=True)
