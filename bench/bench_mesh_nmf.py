@@ -6,9 +6,11 @@ no decimation) and compared with the originals: Hausdorff (voxels), volume, wate
     python bench/bench_mesh_nmf.py --backend vtk
     python bench/bench_mesh_nmf.py --parts RFCoxa,RFFemur,Head
 
-Hausdorff: a rigorous upper bound both ways, within --radius (0.1 voxel) of the
-largest distance found (voxelize.directed_hausdorff). Prints one row per part, the worst figures, the time of each stage and the peak
-resident memory (getrusage: the largest of this process and of its workers)."""
+Hausdorff: a rigorous upper bound both ways, at most --radius (0.1 voxel) plus
+0.2 voxel over the largest distance found (voxelize.directed_hausdorff); original
+surface inside the part's own solid (interior walls) is left out one way and
+counted. Prints one row per part, the worst figures, the time of each stage and
+the peak resident memory (getrusage: the largest of this process and of its workers)."""
 
 from __future__ import annotations
 
@@ -76,13 +78,15 @@ def main(argv=None) -> int:
     rows = compare_parts(meshes, done, vol, radius=args.radius, progress=True)
     times["compare"] = time.perf_counter() - t
     print(f"{'part':<11} {'faces':>8} {'closed in':>9} {'holes':>5} {'4+edges':>7} {'wt out':>6} "
-          f"{'vol/orig':>8} {'shared':>6} {'thin':>6} {'H vox':>6} {'to':>6} {'back':>6} {'>2 vox':>8} {'exact':>6}")
+          f"{'vol/orig':>8} {'shared':>6} {'thin':>6} {'H vox':>6} {'to':>6} {'back':>6} {'walls':>6} {'wall max':>8} "
+          f"{'exact':>6}")
     for c in rows:
         r = c.inside
         print(f"{c.name:<11} {c.faces:>8} {'yes' if r.closed else 'no':>9} {r.boundary_edges:>5} "
               f"{r.nonmanifold_edges:>7} {'yes' if c.watertight else 'NO':>6} {c.volume_ratio:>8.4f} "
               f"{r.shared / r.voxels:>6.3f} {r.thin / r.voxels:>6.4f} {c.hausdorff:>6.2f} {c.to_recovered.bound:>6.2f} "
-              f"{c.back.bound:>6.2f} {c.to_recovered.far:>8.5%} {c.to_recovered.exact + c.back.exact:>6}")
+              f"{c.back.bound:>6.2f} {c.to_recovered.walls:>6} {c.to_recovered.wall_worst:>8.2f} "
+              f"{c.to_recovered.exact + c.back.exact:>6}")
     ok = [c for c in rows if c.watertight and c.hausdorff <= 2 and abs(c.volume_ratio - 1) <= 0.03]
     print(f"closed published meshes: {sum(c.inside.closed for c in rows)} of {len(rows)}")
     print(f"watertight out: {sum(c.watertight for c in rows)} of {len(rows)}; "
@@ -91,6 +95,8 @@ def main(argv=None) -> int:
           f"recovered -> original {sum(c.back.bound <= 2 for c in rows)}); "
           f"volume within 3 % of the original: {sum(abs(c.volume_ratio - 1) <= 0.03 for c in rows)}; "
           f"all three: {len(ok)} of {len(rows)}")
+    print(f"interior walls of the original (left out of original -> recovered): in {sum(c.to_recovered.walls > 0 for c in rows)} "
+          f"parts, up to {max(c.to_recovered.wall_worst for c in rows):.2f} voxels inside")
     worst = max(rows, key=lambda c: c.hausdorff)
     print(f"worst: Hausdorff {worst.hausdorff:.2f} voxels ({worst.name}); "
           f"volume/original {min(c.volume_ratio for c in rows):.4f}..{max(c.volume_ratio for c in rows):.4f}")

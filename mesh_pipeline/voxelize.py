@@ -354,6 +354,10 @@ class Directed:
     """Points of A queried."""
     exact: int
     """Of those, measured exactly (point to triangle) because their bound exceeded the threshold."""
+    walls: int = 0
+    """Points over half the threshold left out as interior walls (see directed_hausdorff's `wall`)."""
+    wall_worst: float = 0.0
+    """The largest distance among them."""
 
 
 def _exact(tree, owner: np.ndarray, tri: np.ndarray, pts: np.ndarray, bound: np.ndarray, cover: float) -> np.ndarray:
@@ -374,7 +378,7 @@ def _exact(tree, owner: np.ndarray, tri: np.ndarray, pts: np.ndarray, bound: np.
 
 
 def directed_hausdorff(a: trimesh.Trimesh, b: trimesh.Trimesh, radius: float = 0.1, threshold: float = 2.0,
-                       max_exact: int = 200_000) -> Directed:
+                       max_exact: int = 200_000, wall=None) -> Directed:
     """max over the surface A of dist(p, B), bounded from above; both meshes in voxel units.
 
     The distance from p to the nearest of B's dense samples (vertices and a
@@ -385,7 +389,12 @@ def directed_hausdorff(a: trimesh.Trimesh, b: trimesh.Trimesh, radius: float = 0
     corners plus L / sqrt 3 (L its longest edge, see surface_grid); triangles where
     that exceeds the largest corner bound plus `radius` are covered by a grid whose
     points are within `radius` of every point, and bounded by the grid's largest
-    bound plus `radius`. The result is the largest of these triangle bounds."""
+    bound plus `radius`. The result is the largest of these triangle bounds: at most
+    the largest distance found plus `radius` plus the 0.2 voxel of B's samples.
+
+    `wall(points, normals) -> bool` may leave out points over `threshold / 2`
+    (they count as 0; `walls` says how many): the bound then holds for A less the
+    `radius`-neighbourhood of those points."""
     from scipy.spatial import cKDTree
     cover = 0.2
     vb, fb = np.asarray(b.vertices, float), np.asarray(b.faces)
@@ -396,16 +405,25 @@ def directed_hausdorff(a: trimesh.Trimesh, b: trimesh.Trimesh, radius: float = 0
     btri = vb[fb]
     budget = [max_exact]
 
-    def bounds(pts):
+    walls = [0, 0.0]
+
+    def bounds(pts, normals):
         d = tree.query(pts, workers=-1)[0]
         sel = np.nonzero(d > threshold - radius)[0][:budget[0]]
         if len(sel):
             d[sel] = _exact(tree, owner, btri, pts[sel], d[sel], cover)
             budget[0] -= len(sel)
+        far = np.nonzero(d > threshold / 2)[0]
+        if wall is not None and len(far):
+            left = far[wall(pts[far], normals[far])]
+            if len(left):
+                walls[0] += len(left)
+                walls[1] = max(walls[1], float(d[left].max()))
+                d[left] = 0.0
         return d, len(sel)
 
     va, fa = np.asarray(a.vertices), np.asarray(a.faces)
-    dv, n_exact = bounds(va)
+    dv, n_exact = bounds(va, np.asarray(a.vertex_normals))
     tri = va[fa]
     longest = np.sqrt(np.max([((tri[:, i] - tri[:, (i + 1) % 3]) ** 2).sum(1) for i in range(3)], 0))
     del tri
@@ -417,8 +435,9 @@ def directed_hausdorff(a: trimesh.Trimesh, b: trimesh.Trimesh, radius: float = 0
     # Coarse grids first: most triangles are settled before the finest grid.
     for r in (4 * radius, 2 * radius, radius):
         level = np.zeros(len(todo))
+        normals = np.asarray(a.face_normals)[todo]
         for t, pts in surface_grid(va, fa[todo], r):
-            d, e = bounds(pts.reshape(-1, 3))
+            d, e = bounds(pts.reshape(-1, 3), np.repeat(normals[t], pts.shape[1], axis=0))
             n_exact += e
             n_points += len(d)
             n_far += int((d > threshold).sum())
@@ -427,7 +446,7 @@ def directed_hausdorff(a: trimesh.Trimesh, b: trimesh.Trimesh, radius: float = 0
         keep = level > worst + radius if r > radius else np.zeros(len(todo), bool)
         bound = max(bound, float(level[~keep].max(initial=0)))
         todo = todo[keep]
-    return Directed(bound, worst, n_far / max(1, n_points), n_points, n_exact)
+    return Directed(bound, worst, n_far / max(1, n_points), n_points, n_exact, walls[0], walls[1])
 
 
 @dataclass(frozen=True)
@@ -447,7 +466,8 @@ class PartComparison:
 
     @property
     def hausdorff(self) -> float:
-        """Two-way Hausdorff distance, voxels: an upper bound, within `radius` of the largest found."""
+        """Two-way Hausdorff distance, voxels: an upper bound (see directed_hausdorff);
+        interior walls of the original left out (`to_recovered.walls`)."""
         return max(self.to_recovered.bound, self.back.bound)
 
 
@@ -458,15 +478,35 @@ def _in_voxels(mesh: trimesh.Trimesh, origin: np.ndarray, h: float) -> trimesh.T
 def compare_parts(originals: dict[str, trimesh.Trimesh], recovered: dict[str, trimesh.Trimesh],
                   volume: LabelVolume, radius: float = 0.1, progress: bool = False) -> list[PartComparison]:
     """Two-way Hausdorff (directed_hausdorff both ways, voxels) and volume of every
-    recovered part against its original."""
+    recovered part against its original.
+
+    Published meshes carry interior walls (faces inside their own solid, where
+    pieces were joined); no boundary of a solid can come back to them. A point of
+    the original over 1 voxel from the recovered surface whose own voxel and the
+    voxels one voxel out along both sides of its normal all belong to the part is
+    such a wall and is left out of original -> recovered (counted in `walls`).
+    Recovered -> original leaves nothing out, so a wrongly filled voxel still shows."""
+    from .labels import part_ids
     h = volume.spacing[0]
     origin = np.asarray(volume.origin)
+    ids = part_ids(volume.names)
+    top = np.array(volume.labels.shape[::-1]) - 1
     out = []
     for name, orig in tqdm(originals.items(), desc="compare", unit="part", file=sys.stderr, disable=not progress):
         rec = recovered[name]
+        lut = np.zeros(max(volume.names) + 1, bool)
+        lut[ids[name]] = True
+
+        def wall(pts, normals, lut=lut):
+            ok = np.ones(len(pts), bool)
+            for side in (-1.0, 0.0, 1.0):
+                v = np.clip(np.round(pts + side * normals).astype(np.int64), 0, top)
+                ok &= lut[volume.labels[v[:, 2], v[:, 1], v[:, 0]]]
+            return ok
+
         a, b = _in_voxels(orig, origin, h), _in_voxels(rec, origin, h)
         out.append(PartComparison(name, len(rec.faces), bool(rec.is_watertight), rec.volume / orig.volume,
-                                  directed_hausdorff(a, b, radius), directed_hausdorff(b, a, radius),
+                                  directed_hausdorff(a, b, radius, wall=wall), directed_hausdorff(b, a, radius),
                                   volume.reports[name]))
     return out
 
