@@ -32,9 +32,12 @@ class BinarizeOptions:
 
 
 def otsu(data: np.ndarray) -> float:
+    """Otsu's threshold on a subsample, as a value for `data >= t`: scikit-image's
+    is for `data > t` (on a two-level scan it is the dark level itself)."""
     from skimage.filters import threshold_otsu
     step = max(1, int(round((data.size / 4e6) ** (1 / 3))))
-    return float(threshold_otsu(np.asarray(data[::step, ::step, ::step])))
+    t = float(threshold_otsu(np.asarray(data[::step, ::step, ::step])))
+    return float(np.floor(t) + 1) if np.issubdtype(data.dtype, np.integer) else float(np.nextafter(t, np.inf))
 
 
 def threshold_value(data: np.ndarray, threshold: float | str) -> float:

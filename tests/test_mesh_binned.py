@@ -18,10 +18,10 @@ from scipy import ndimage
 from scan2sim.cli import main
 from scan2sim.errors import UserError
 from scan2sim.mesh_pipeline import binned
-from scan2sim.mesh_pipeline.binarize import BinarizeOptions, clean_mask
+from scan2sim.mesh_pipeline.binarize import BinarizeOptions, binarize, clean_mask
 from scan2sim.mesh_pipeline.distance import sampled_distance
 from scan2sim.mesh_pipeline.surface import marching_cubes_chunked, mask_field, to_trimesh
-from scan2sim.mesh_pipeline.volume import read_volume
+from scan2sim.mesh_pipeline.volume import ROI, read_volume
 
 
 @pytest.fixture(scope="module")
@@ -122,8 +122,14 @@ def test_tiff_folder_is_streamed_lazily(tmp_path):
     assert vol.data.shape == data.shape
     assert np.array_equal(vol.data[3:9, 2:, ::2], data[3:9, 2:, ::2])
     assert np.array_equal(vol.data[::3], data[::3])
-    mesh, _ = binned.binned_surface(vol.data, vol.spacing, 2, BinarizeOptions(threshold=100), workers=1,
+    roi = read_volume(tmp_path, ROI.parse("2:18", "1:15,3:"), spacing=(1e-6,) * 3, lazy=True).data
+    assert roi.shape == (16, 14, 9) and np.array_equal(roi[0:16], data[2:18, 1:15, 3:])
+    # Otsu reads a strided subsample, never the whole stack.
+    mesh, t = binned.binned_surface(vol.data, vol.spacing, 2, BinarizeOptions(threshold="otsu"), workers=1,
                                     progress=False)
+    assert 0 < t <= 200
+    assert np.array_equal(binarize(data, BinarizeOptions(threshold="otsu", fill_holes=False, min_component=1)),
+                          data == 200)
     assert mesh.is_watertight and mesh.volume == pytest.approx(12 * 10 * 8 * 1e-18, rel=0.05)
 
 
