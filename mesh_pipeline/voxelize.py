@@ -512,10 +512,11 @@ def compare_parts(originals: dict[str, trimesh.Trimesh], recovered: dict[str, tr
 
 
 def roundtrip(meshes: dict[str, trimesh.Trimesh], voxel_size: float, workers: int = 2, smooth: int = 0,
-              progress: bool = True, backend: str = "lewiner"
+              progress: bool = True, backend: str = "lewiner", radius: float = 0.1
               ) -> tuple[LabelVolume, dict[str, trimesh.Trimesh], list[PartComparison]]:
     """Voxelize `meshes` into one label volume, run it back through the pipeline
-    (per-label surfaces -> clean -> repair, no decimation) and compare."""
+    (per-label surfaces -> clean -> repair, no decimation) and compare (`radius`:
+    see directed_hausdorff)."""
     from . import surface
     from .pipeline import MeshOptions, finish_parts
     vol = voxelize_parts(meshes, voxel_size, progress=progress)
@@ -524,4 +525,4 @@ def roundtrip(meshes: dict[str, trimesh.Trimesh], voxel_size: float, workers: in
         m.apply_translation(vol.origin)
     opts = MeshOptions(keep_components=0, smooth=smooth, decimate_ratio=None, workers=workers, error_samples=50)
     done = {name: mesh for name, (mesh, *_rest) in finish_parts(parts, opts, progress).items()}
-    return vol, done, compare_parts(meshes, done, vol, progress=progress)
+    return vol, done, compare_parts(meshes, done, vol, radius=radius, progress=progress)

@@ -184,7 +184,8 @@ def test_vtk_backend_label_parts_share_their_boundary():
 @pytest.fixture(scope="module")
 def nmf_subset(nmf_model):
     meshes = model_meshes(nmf_model, SUBSET)
-    return meshes, roundtrip(meshes, VOXEL, workers=2, progress=False)
+    # A 0.03-voxel covering radius: the wing's largest distance is 1.93 voxels, the bound 1.96.
+    return meshes, roundtrip(meshes, VOXEL, workers=2, progress=False, radius=0.03)
 
 
 @pytest.mark.slow
