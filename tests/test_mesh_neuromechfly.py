@@ -218,3 +218,33 @@ def test_voxelize_refuses_a_part_smaller_than_a_voxel():
     # Marking thin sheets, it becomes the few voxels its surface passes through.
     assert 1 <= voxelize_parts({"tiny": tiny}, 1e-6, progress=False).reports["tiny"].voxels <= 8
 
+
+
+def test_scan2sim_mesh_keeps_overlapping_parts_from_a_names_table(tmp_path, capsys):
+    import json
+
+    from scan2sim.cli import main
+    labels = np.zeros((20, 20, 40), np.uint8)
+    labels[5:15, 5:15, 5:18] = 1
+    labels[5:15, 5:15, 22:35] = 2
+    labels[5:15, 5:15, 18:22] = 3  # inside both
+    np.save(tmp_path / "labels.npy", labels)
+    (tmp_path / "names.csv").write_text("1,front\n2,back\n3,front+back\n")
+    assert main(["mesh", str(tmp_path / "labels.npy"), "--label-volume", "--voxel-size", "10um", "--names",
+                 str(tmp_path / "names.csv"), "--out", str(tmp_path / "parts")]) == 0
+    parts = {p.stem: trimesh.load(p) for p in (tmp_path / "parts").glob("*.stl")}
+    assert sorted(parts) == ["back", "front"]
+    for name, cols in (("front", 17), ("back", 17)):
+        m = parts[name]
+        assert m.is_watertight and m.extents[0] == pytest.approx(cols * 10e-6, abs=1e-7), name
+    # The overlap belongs to both: each comes back as its 17-column box alone would.
+    alone = np.zeros_like(labels)
+    alone[5:15, 5:15, 5:22] = 1
+    ref = part_surfaces(None, alone, {1: "box"}, (10e-6,) * 3, workers=1, progress=False)["box"]
+    for name in ("front", "back"):
+        assert parts[name].volume == pytest.approx(ref.volume, rel=1e-6), name
+    (tmp_path / "bad.csv").write_text("1,front\n2,back\n3,front+side\n")
+    assert main(["mesh", str(tmp_path / "labels.npy"), "--label-volume", "--voxel-size", "10um", "--names",
+                 str(tmp_path / "bad.csv"), "--out", str(tmp_path / "parts2")]) == 2
+    assert "'side', which has no label of its own" in capsys.readouterr().err
+    assert not (tmp_path / "parts2").exists()
