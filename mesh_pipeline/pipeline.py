@@ -105,6 +105,20 @@ def _default_names(labels: np.ndarray) -> dict[int, str]:
     return {int(k): f"part_{int(k)}" for k in np.unique(labels) if k > 0}
 
 
+class SlabSignedField:
+    """`surface.signed_field` made per z slab when marching cubes reads one (it is
+    elementwise, so the values are the same) instead of a float32 copy of the whole
+    volume: the one-body route then needs a slab per worker, not 4 bytes a voxel."""
+
+    def __init__(self, data, mask: np.ndarray, tmap):
+        self.data, self.mask, self.tmap = data, mask, tmap
+        self.shape = mask.shape
+
+    def __getitem__(self, z: slice) -> np.ndarray:
+        z0, z1, _ = z.indices(self.shape[0])
+        return surface.signed_field(self.data[z0:z1], self.mask[z0:z1], lambda a, b: self.tmap(z0 + a, z0 + b))
+
+
 def _check_binned(vol: Volume, opts: MeshOptions) -> None:
     unsupported = [what for what, used in (("a label volume as input", vol.kind == "labels"),
                                            ("--labels", opts.labels is not None), ("--rig cuts", bool(opts.cuts)),
@@ -133,19 +147,24 @@ def surfaces_from_volume(vol: Volume, opts: MeshOptions, roi: ROI = ROI(), progr
         t = threshold_value(vol.data, opts.binarize.threshold)
         bopts = BinarizeOptions(**{**asdict(opts.binarize), "threshold": t})
         mask = binarize(vol.data, bopts, where=vol.source)
-        field = surface.signed_field(vol.data, mask, threshold_map(vol.data.shape, t, bopts.second_threshold,
-                                                                   bopts.second_box))
+        tmap = threshold_map(vol.data.shape, t, bopts.second_threshold, bopts.second_box)
         labels, names = _labels_for(vol, opts, roi)
-        if labels is None and (opts.cuts or opts.symmetrize):
+        if labels is None and not (opts.cuts or opts.symmetrize):
+            # Slabs of about 24 planes: each worker holds its slab's field and Lewiner's own
+            # arrays (at 621 M voxels, 16 slabs: peak 2.7 GB and 28 s; the whole field, 4 slabs:
+            # 5.1 GB and 31 s).
+            slabs = max(opts.slabs, -(-mask.shape[0] // 24))
+            v, f = surface.marching_cubes_chunked(SlabSignedField(vol.data, mask, tmap), 0.0, slabs,
+                                                  opts.workers, progress)
+            return {"body": surface.to_trimesh(v, f, vol.spacing)}, {"body": None}, t
+        field = surface.signed_field(vol.data, mask, tmap)
+        if labels is None:
             labels, names = mask.astype(np.int32), {1: "body"}
     if opts.cuts:
         labels, names = apply_cuts(labels, names, list(opts.cuts), vol.spacing)
     if opts.symmetrize:
         field, labels, names = symmetrize(field, labels, names, opts.sagittal_centre, opts.symmetrize)
         names = {k: v for k, v in names.items() if k in set(np.unique(labels).tolist())}
-    if labels is None:
-        v, f = surface.marching_cubes_chunked(field, 0.0, opts.slabs, opts.workers, progress)
-        return {"body": surface.to_trimesh(v, f, vol.spacing)}, {"body": None}, t
     if vol.kind == "labels":
         near = np.where(mask, labels, 0)
     else:

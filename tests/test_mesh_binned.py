@@ -222,3 +222,21 @@ def test_sampled_distance_equals_trimesh_closest_point():
     ours, theirs = sampled_distance(a, small, 500, vertices=True), surface_error(a, small, 500)
     assert ours.hausdorff == pytest.approx(theirs.hausdorff, rel=1e-5)
     assert ours.mean == pytest.approx(theirs.mean, rel=1e-5)
+
+
+def test_slab_signed_field_gives_the_whole_field_surface(sample):
+    from scan2sim.mesh_pipeline.binarize import binarize, threshold_map
+    from scan2sim.mesh_pipeline.pipeline import SlabSignedField
+    from scan2sim.mesh_pipeline.surface import signed_field
+    truth = sample["truth"]
+    data = read_volume(sample["root"] / "sample" / "scan").data
+    box = tuple(tuple(b) for b in truth["wing_box_zyx"])
+    opts = BinarizeOptions(truth["threshold"], truth["wing_threshold"], box)
+    mask = binarize(data, opts)
+    tmap = threshold_map(data.shape, opts.threshold, opts.second_threshold, opts.second_box)
+    whole = signed_field(data, mask, tmap)
+    lazy = SlabSignedField(data, mask, tmap)
+    assert np.array_equal(lazy[37:95], whole[37:95])
+    v1, f1 = marching_cubes_chunked(whole, 0.0, 4, 2, False)
+    v2, f2 = marching_cubes_chunked(lazy, 0.0, 4, 2, False)
+    assert np.array_equal(v1, v2) and np.array_equal(f1, f2)
