@@ -250,6 +250,24 @@ def cli_run(folder: Path, spacing, n: int, workers: int, size_gb: float) -> None
         shutil.rmtree(out, ignore_errors=True)
 
 
+def signed_fields(data, mask) -> None:
+    """The grey route's marching cubes: field per slab of ~24 planes (the pipeline's
+    SlabSignedField) against the whole float32 field in 4 slabs, same surface."""
+    from scan2sim.mesh_pipeline.binarize import threshold_map
+    from scan2sim.mesh_pipeline.pipeline import SlabSignedField
+    from scan2sim.mesh_pipeline.surface import marching_cubes_chunked, signed_field
+    tmap = threshold_map(data.shape, 115.0, None, None)
+    slabs = max(4, -(-data.shape[0] // 24))
+    with Peak() as ours:
+        v2, f2 = marching_cubes_chunked(SlabSignedField(data, mask, tmap), 0.0, slabs, 2, False)
+    with Peak() as base:
+        field = signed_field(data, mask, tmap)
+        v1, f1 = marching_cubes_chunked(field, 0.0, 4, 2, False)
+    del field
+    assert np.array_equal(v1, v2) and np.array_equal(f1, f2), "per-slab field gives another surface"
+    report(f"grey route: signed field per slab, {slabs} slabs (vs whole field, 4 slabs)", ours, base)
+
+
 def print_total(name: str, total: list, size_gb: float) -> None:
     seconds = sum(t.seconds for t in total)
     peak = max(t.gb for t in total)
@@ -272,6 +290,8 @@ def main(argv=None) -> int:
     ap.add_argument("--error-samples", type=int, default=200_000, help="area samples for the surface errors")
     ap.add_argument("--no-baseline", action="store_true", help="skip the one-call baselines")
     ap.add_argument("--no-vtk", action="store_true", help="skip VTK flying edges")
+    ap.add_argument("--signed-field", action="store_true",
+                    help="also time the pipeline's grey route: signed field per slab vs the whole field")
     args = ap.parse_args(argv)
     import tifffile
     from scipy import ndimage
@@ -325,6 +345,8 @@ def main(argv=None) -> int:
             print(f"  masks agree on {np.mean(m == mask) * 100:.4f} % of voxels")
             del m
         report("binarize (fill_voids + cc3d)", ours, base, total)
+        if args.signed_field:
+            signed_fields(data, mask)
         del data, vol
         slabs = 4 * args.workers
         with Peak() as ours:
