@@ -197,7 +197,7 @@ def binned_route(folder: Path, spacing, n: int, workers: int, baseline: bool):
     if baseline:
         with Peak() as base:
             m = ndimage.binary_fill_holes(counts.counts >= n ** 3 / 2)
-            lab, k = ndimage.label(m)
+            lab, _ = ndimage.label(m)
             sizes = np.bincount(lab.ravel())
             sizes[0] = 0
             m = lab == int(np.argmax(sizes))

@@ -104,7 +104,6 @@ class SliceStack:
     (2-D, same size and bit depth as the first)."""
 
     def __init__(self, folder: Path, roi: ROI):
-        import tifffile
         files = sorted((p for p in folder.iterdir() if p.suffix.lower() in TIFF_SUFFIXES), key=_natural_key)
         if not files:
             raise UserError(f"{folder}: no .tif/.tiff slices in this folder; point INPUT at the slice folder or a stack file")
