@@ -264,10 +264,14 @@ def signed_fields(data, mask) -> None:
         field = signed_field(data, mask, tmap)
         v1, f1 = marching_cubes_chunked(field, 0.0, 4, 2, False)
     del field
-    # Other slab bounds give another vertex order: compare as sets.
-    assert len(f1) == len(f2) and np.array_equal(np.unique(np.round(v1, 4), axis=0),
-                                                 np.unique(np.round(v2, 4), axis=0)), \
-        "per-slab field gives another surface"
+    # Other slab bounds give another vertex order, and skimage's float32 vertices round
+    # differently at another local z: compare as sets, to float32 rounding.
+    from scipy.spatial import cKDTree
+    d = max(cKDTree(v1).query(v2, workers=-1)[0].max(), cKDTree(v2).query(v1, workers=-1)[0].max())
+    assert len(f1) == len(f2) and d < 1e-4, \
+        f"per-slab field gives another surface: {len(f2)} vs {len(f1)} faces, offset {d:.2g}"
+    print(f"  same faces ({len(f2)}), vertices {len(v2)} vs {len(v1)} (welded on other planes), "
+          f"max vertex offset {d:.1g} voxel", flush=True)
     report(f"grey route: signed field per slab, {slabs} slabs (vs whole field, 4 slabs)", ours, base)
 
 
