@@ -20,7 +20,9 @@ from scan2sim.errors import UserError
 
 FORMAT = "scan2sim-run"
 FORMAT_VERSION = 1
-CHUNK_STEPS = 256
+CHUNK_STEPS = 512
+"""The most steps in one HDF5 chunk; by default a writer flushing every n < 512 steps uses
+chunks of n, so that each flush writes whole chunks (a flush splitting a chunk costs more)."""
 
 STEP_FIELDS = {
     # name -> shape per step, as a function of (n_dofs, n_links)
@@ -59,10 +61,11 @@ class Header:
 class LogWriter:
     """Append steps with `append(obs, controller_state)`; `close(status, message)`."""
 
-    def __init__(self, path: str | Path, header: Header, flush_every: int = 100):
+    def __init__(self, path: str | Path, header: Header, flush_every: int = 100, chunk_steps: int | None = None):
         self.path = Path(path)
         self.header = header
         self.flush_every = max(1, int(flush_every))
+        self.chunk_steps = min(CHUNK_STEPS, max(1, int(chunk_steps or self.flush_every)))
         self.n_complete = 0
         nd, nl = len(header.dof_names), len(header.link_names)
         self._shapes = {k: f(nd, nl) for k, f in STEP_FIELDS.items()}
@@ -103,7 +106,7 @@ class LogWriter:
                 g.attrs[k] = v
         for k, shape in self._shapes.items():
             f.create_dataset(k, shape=(0, *shape), maxshape=(None, *shape), dtype="f8",
-                             chunks=(CHUNK_STEPS, *shape), fillvalue=np.nan)
+                             chunks=(self.chunk_steps, *shape), fillvalue=np.nan)
         f["times"].attrs["unit"] = "s"
         for k, unit in (("joints/position", "rad or m"), ("joints/velocity", "rad/s or m/s"),
                         ("joints/torque", "N m or N"), ("links/position", "m"), ("contacts/normal_force", "N"),

@@ -15,6 +15,7 @@ import mmap
 import os
 import signal
 import sys
+import threading
 import traceback
 from multiprocessing import Pipe
 
@@ -36,7 +37,9 @@ def _die_with_parent() -> None:
 
 def _shared(shape: tuple, dtype=np.float64) -> np.ndarray:
     size = max(1, int(np.prod(shape)) * np.dtype(dtype).itemsize)
-    return np.frombuffer(mmap.mmap(-1, size), dtype=dtype, count=int(np.prod(shape))).reshape(shape)
+    out = np.frombuffer(mmap.mmap(-1, size), dtype=dtype, count=int(np.prod(shape))).reshape(shape)
+    out.fill(0)  # touch every page now, not inside the step loop
+    return out
 
 
 class LogProcess:
@@ -121,7 +124,10 @@ class LogProcess:
             raise UserError("the log writer process died before closing the log; it may be incomplete") from None
         finally:
             self._conn.close()
-            self._reap()
+            # The log is complete once the child says so; its exit (tearing down a copy
+            # of the simulator's address space) takes tens of milliseconds: reap it aside.
+            pid, self.pid = self.pid, 0
+            threading.Thread(target=os.waitpid, args=(pid, 0), daemon=True).start()
 
 
 def _child(conn, path, header, flush_every, engine, slots):
@@ -130,7 +136,8 @@ def _child(conn, path, header, flush_every, engine, slots):
     code = 0
     try:
         try:
-            writer = LogWriter(path, header, flush_every=flush_every)
+            # Every block the runner sends is flushed on arrival (its blocks are the flush interval).
+            writer = LogWriter(path, header, flush_every=1, chunk_steps=flush_every)
         except Exception as e:
             conn.send(("error", f"cannot create the log {path} ({e}); check the folder exists and is writable"))
             return

@@ -95,11 +95,12 @@ def _check(obs, scale: float, origin: np.ndarray):
 def _first_problem(steps: Steps, scale: float, origin: np.ndarray) -> tuple[int, str | None]:
     """The first step that diverged and why, or (len(steps), None)."""
     n = len(steps)
-    flat = lambda a: a.reshape(n, -1)  # noqa: E731
-    bad_value = ~(np.isfinite(flat(steps.q)).all(1) & np.isfinite(flat(steps.qd)).all(1)
-                  & np.isfinite(steps.com).all(1))
-    speed = np.abs(np.nan_to_num(flat(steps.qd), nan=0.0)).max(1, initial=0)
-    far = np.abs(flat(steps.link_pos - origin).reshape(n, -1, 3)).reshape(n, -1).max(1, initial=0)
+    q, qd = steps.q.reshape(n, -1), steps.qd.reshape(n, -1)
+    bad_value = ~(np.isfinite(q).all(1) & np.isfinite(qd).all(1) & np.isfinite(steps.com).all(1))
+    with np.errstate(invalid="ignore"):
+        speed = np.maximum(qd.max(1, initial=0.0), -qd.min(1, initial=0.0))
+        d = steps.link_pos.reshape(n, -1) - np.tile(origin, steps.link_pos[0].size // 3)
+        far = np.maximum(d.max(1, initial=0.0), -d.min(1, initial=0.0))
     far = np.where(np.isfinite(far), far, np.inf)
     bad = bad_value | (speed > BLOW_UP * 100) | (far > BLOW_UP * scale)
     if not bad.any():
@@ -110,6 +111,18 @@ def _first_problem(steps: Steps, scale: float, origin: np.ndarray) -> tuple[int,
     if speed[i] > BLOW_UP * 100:
         return i, f"a joint speed reached {speed[i]:.3g} (rad or m)/s"
     return i, f"a link flew {far[i]:.3g} m away (body size {scale:.3g} m)"
+
+
+def _block_length(block: int, left: int) -> int:
+    """Steps in the next block: `block`, except that the run ends on a short block, so
+    that the log process writes the last long one while the short one runs (a flush
+    costs a few milliseconds, hidden by about TAIL MuJoCo steps of NeuroMechFly)."""
+    if left > block + block // 4:
+        return block
+    return left - TAIL if left > 2 * TAIL else left
+
+
+TAIL = 48
 
 
 def _diverged(t: float, problem: str) -> str:
@@ -179,7 +192,7 @@ def _run(cfg, source, engine) -> RunResult:
         if writer:
             writer.append(obs, ctrl.state())
         while k < n_steps:
-            m = min(block, n_steps - k)
+            m = _block_length(block, n_steps - k)
             steps, states, error, shared = loop.run(obs, m)
             i, problem = _first_problem(steps, scale, origin) if steps is not None else (0, None)
             if writer and shared is not None:
