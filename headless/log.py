@@ -76,7 +76,9 @@ class LogWriter:
         self._buffer: dict[str, list] = {k: [] for k in self._shapes}
         self._pending = 0
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = h5py.File(self.path, "w")
+        # A chunk cache that holds a whole chunk of every dataset: a flush then writes each
+        # chunk once instead of reading back and rewriting the ones larger than the 1 MB default.
+        self._file = h5py.File(self.path, "w", rdcc_nbytes=8 * 1024 ** 2, rdcc_w0=1.0)
         self._create()
 
     def _create(self):

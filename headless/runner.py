@@ -96,6 +96,12 @@ def _first_problem(steps: Steps, scale: float, origin: np.ndarray) -> tuple[int,
     """The first step that diverged and why, or (len(steps), None)."""
     n = len(steps)
     q, qd = steps.q.reshape(n, -1), steps.qd.reshape(n, -1)
+    pos = steps.link_pos.reshape(n, -1, 3)
+    # The whole block at once first (NaN makes a comparison False, so they fail this too).
+    if (np.abs(qd).max(initial=0.0) <= BLOW_UP * 100 and np.isfinite(q).all() and np.isfinite(steps.com).all()
+            and (pos.max(initial=0.0) - origin.min()) <= BLOW_UP * scale
+            and (origin.max() - pos.min(initial=0.0)) <= BLOW_UP * scale):
+        return n, None
     bad_value = ~(np.isfinite(q).all(1) & np.isfinite(qd).all(1) & np.isfinite(steps.com).all(1))
     with np.errstate(invalid="ignore"):
         speed = np.maximum(qd.max(1, initial=0.0), -qd.min(1, initial=0.0))
@@ -116,13 +122,13 @@ def _first_problem(steps: Steps, scale: float, origin: np.ndarray) -> tuple[int,
 def _block_length(block: int, left: int) -> int:
     """Steps in the next block: `block`, except that the run ends on a short block, so
     that the log process writes the last long one while the short one runs (a flush
-    costs a few milliseconds, hidden by about TAIL MuJoCo steps of NeuroMechFly)."""
+    costs about 12 ms, hidden by TAIL MuJoCo steps of NeuroMechFly)."""
     if left > block + block // 4:
         return block
-    return left - TAIL if left > 2 * TAIL else left
+    return min(block, left - TAIL if left > 2 * TAIL else left)
 
 
-TAIL = 48
+TAIL = 96
 
 
 def _diverged(t: float, problem: str) -> str:
@@ -272,7 +278,8 @@ class _StepLoop:
             if shared is not None:
                 raw = e.plan_raw(*args, out=shared[1])
                 return e.quick(raw), plan.state, None, (shared[0], raw)
-            return e.run_plan(*args), plan.state, None, None
+            steps = e.run_plan(*args)
+            return steps, plan.state, getattr(e, "interrupted", None), None
         observations, states, error = [], [], None
         for t in times:
             try:

@@ -43,3 +43,16 @@ def test_planned_and_stepped_replays_log_the_same(engine, tmp_path):
         np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-15, equal_nan=True, err_msg=key)
     touching = np.abs(la.data["contacts/normal_force"]).sum() > 0
     assert touching
+
+
+@pytest.mark.parametrize("block", [1, 7, 50, 500])
+def test_blocks_cover_the_run_and_fit_the_shared_slots(block):
+    from scan2sim.headless.runner import _block_length
+    for n in (1, 7, 60, 120, 599, 600, 2000, 2101):
+        left, sizes = n, []
+        while left:
+            b = _block_length(block, left)
+            assert 1 <= b <= block
+            sizes.append(b)
+            left -= b
+        assert sum(sizes) == n

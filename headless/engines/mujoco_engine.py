@@ -114,6 +114,7 @@ class MuJoCoEngine:
         self._vadr = m.jnt_dofadr[self._jnt]
         hinge = m.jnt_type[self._jnt] == int(mujoco.mjtJoint.mjJNT_HINGE)
         self._pos_scale = np.where(hinge, 1.0, self.u.length)
+        self._all_hinges = bool(hinge.all())
         self._force_scale = np.where(hinge, self.u.torque, self.u.force)
         self._col = {n: k for k, n in enumerate(names)}
         world = model.world_joint if model is not None else None
@@ -436,8 +437,10 @@ class MuJoCoEngine:
         """What the divergence check needs (time, q, qd, link positions, centre of mass), cheaply."""
         n = len(raw["time"])
         empty = np.zeros((n, 0))
-        return Steps(raw["time"], raw["qpos"][:, self._qadr] / self._pos_scale,
-                     raw["qvel"][:, self._vadr] / self._pos_scale, empty, raw["xpos"][:, self._body] / self.u.length,
+        q, qd = raw["qpos"].take(self._qadr, axis=1), raw["qvel"].take(self._vadr, axis=1)
+        if not self._all_hinges:
+            q, qd = q / self._pos_scale, qd / self._pos_scale
+        return Steps(raw["time"], q, qd, empty, raw["xpos"].take(self._body, axis=1) / self.u.length,
                      empty, empty, empty, empty, self._com_of(raw["sens"]))
 
     def _raw(self, n):

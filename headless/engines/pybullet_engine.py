@@ -130,6 +130,7 @@ class PyBulletEngine:
         self._mass_rows = np.array([at.get(i, -1) for i, _ in self._mass_idx], dtype=int)
         self._mass_w = np.array([m for _, m in self._mass_idx])
         self._dof_list = self._dof_idx.tolist()
+        self._base_used = bool((self._frame_rows < 0).any() or (self._mass_rows < 0).any())
         # Log row of each PyBullet link index + 1 (index -1 is the base); len(links) = not logged.
         self._row_lookup = np.full(pb.getNumJoints(b, physicsClientId=c) + 1, len(names), dtype=int)
         for i, r in self._row.items():
@@ -266,8 +267,34 @@ class PyBulletEngine:
         s = self._dof_pos_scale[cols]
         pb.setJointMotorControlArray(
             self.body, self._dof_idx[cols].tolist(), pb.POSITION_CONTROL, targetPositions=(q * s).tolist(),
-            targetVelocities=(qd * s).tolist(), positionGains=list(kp), velocityGains=list(kd),
+            targetVelocities=(qd * s).tolist(), positionGains=np.asarray(kp, float).tolist(),
+            velocityGains=np.asarray(kd, float).tolist(),
             forces=(np.asarray(max_force) * self._dof_force_scale[cols]).tolist(), physicsClientId=self.c)
+
+    def run_plan(self, cols, q, qd, kp, kd, max_force):
+        """Set the targets, step, observe, with the targets converted for PyBullet once per
+        block. Ctrl-C ends the block early: the steps so far are returned and
+        `interrupted` holds the exception for the runner to raise once they are logged."""
+        from .base import Steps
+        cols = np.asarray(cols, dtype=int)
+        idx = self._dof_idx[cols].tolist()
+        s = self._dof_pos_scale[cols]
+        qs, qds = (np.asarray(q) * s).tolist(), (np.asarray(qd) * s).tolist()
+        gains = dict(positionGains=np.asarray(kp, float).tolist(), velocityGains=np.asarray(kd, float).tolist(),
+                     forces=(np.asarray(max_force) * self._dof_force_scale[cols]).tolist(), physicsClientId=self.c)
+        body, control, out = self.body, pb.POSITION_CONTROL, []
+        self.interrupted = None
+        try:
+            for i in range(len(qs)):
+                pb.setJointMotorControlArray(body, idx, control, targetPositions=qs[i], targetVelocities=qds[i],
+                                             **gains)
+                self.step()
+                out.append(self.observe())
+                if not out[-1].finite():
+                    break
+        except KeyboardInterrupt as e:
+            self.interrupted = e
+        return Steps.stack(out) if out else None
 
     def set_torques(self, cols, tau):
         idx = self._dof_idx[cols].tolist()
@@ -324,15 +351,15 @@ class PyBulletEngine:
             if self._state_idx else []
         # One pass over PyBullet's tuples: centre of mass (3), frame position (3), frame xyzw (4).
         table = np.array([s[0] + s[4] + s[5] for s in states]).reshape(-1, 10)
-        base_p, base_o = pb.getBasePositionAndOrientation(self.body, physicsClientId=c)
-        rows = self._frame_rows
+        rows, mrows = self._frame_rows, self._mass_rows
         frames = table[np.maximum(rows, 0), 3:10] if len(table) else np.zeros((len(rows), 7))
-        if (rows < 0).any():
-            p, o = pb.multiplyTransforms(base_p, base_o, *pb.invertTransform(*self._base_inertial))
-            frames[rows < 0] = (*p, *o)
-        mrows = self._mass_rows
         mass_pos = table[np.maximum(mrows, 0), 0:3] if len(table) else np.zeros((len(mrows), 3))
-        mass_pos[mrows < 0] = base_p
+        if self._base_used:
+            base_p, base_o = pb.getBasePositionAndOrientation(self.body, physicsClientId=c)
+            if (rows < 0).any():
+                p, o = pb.multiplyTransforms(base_p, base_o, *pb.invertTransform(*self._base_inertial))
+                frames[rows < 0] = (*p, *o)
+            mass_pos[mrows < 0] = base_p
         com = self._mass_w @ mass_pos / max(self.total_mass, 1e-300)
         return frames[:, 0:3] / L, frames[:, [6, 3, 4, 5]], com / L
 
@@ -345,9 +372,7 @@ class PyBulletEngine:
         tau = joints[:, 2] / self._dof_force_scale
         pos, quat, com = self._kinematics()
         nl = len(self.link_names)
-        acc = np.zeros((nl + 1, 10))
-        """Per link (+ one row for what is not logged): normal force (3), friction force (3),
-        normal-weighted point (3), weight."""
+        fn, ff, pt = np.zeros((nl, 3)), np.zeros((nl, 3)), np.full((nl, 3), np.nan)
         cps = pb.getContactPoints(bodyA=b, physicsClientId=c)
         if cps:
             # cp: 2 body B, 3 link A, 4 link B, 5/6 points on A/B, 7 normal (B -> A), 9 normal force,
@@ -355,19 +380,24 @@ class PyBulletEngine:
             t = np.array([(float(cp[2] == b), cp[3], cp[4]) + cp[5] + cp[6] + cp[7]
                           + (cp[9], cp[10]) + cp[11] + (cp[12],) + cp[13] for cp in cps])
             f = t[:, 12:13]
-            force = f * t[:, 9:12]
-            fric = t[:, 13:14] * t[:, 14:17] + t[:, 17:18] * t[:, 18:21]
+            k = len(t)
+            # Both sides of every contact at once: A gets +force at its point, B (when it is
+            # this body) -force at its point; per link: normal (3), friction (3), f x point (3), f.
+            sides = np.empty((2 * k, 10))
+            sides[:k, 0:3] = f * t[:, 9:12]
+            sides[:k, 3:6] = t[:, 13:14] * t[:, 14:17] + t[:, 17:18] * t[:, 18:21]
+            sides[k:, 0:6] = -sides[:k, 0:6]
+            sides[:k, 6:9], sides[k:, 6:9] = f * t[:, 3:6], f * t[:, 6:9]
+            sides[:k, 9:10] = sides[k:, 9:10] = f
             lookup = self._row_lookup
-            row_a = lookup[t[:, 1].astype(int) + 1]
-            row_b = np.where(t[:, 0] > 0, lookup[t[:, 2].astype(int) + 1], nl)
-            k = np.arange(len(t))
-            for rows, sign, at in ((row_a, 1.0, 3), (row_b, -1.0, 6)):
-                pick = np.zeros((nl + 1, len(t)))
-                pick[rows, k] = 1.0
-                acc += pick @ np.hstack([sign * force, sign * fric, f * t[:, at:at + 3], f])
-        fn, ff, pt, w = acc[:nl, 0:3], acc[:nl, 3:6], acc[:nl, 6:9], acc[:nl, 9]
-        with np.errstate(invalid="ignore", divide="ignore"):
-            pt = np.where(w[:, None] > 0, pt / w[:, None], np.nan)
+            rows = np.concatenate([lookup[t[:, 1].astype(int) + 1],
+                                   np.where(t[:, 0] > 0, lookup[t[:, 2].astype(int) + 1], nl)])
+            pick = np.zeros((nl + 1, 2 * k))
+            pick[rows, np.arange(2 * k)] = 1.0
+            acc = (pick @ sides)[:nl]
+            fn, ff = acc[:, 0:3], acc[:, 3:6]
+            w = acc[:, 9:10]
+            np.divide(acc[:, 6:9], w, out=pt, where=w > 0)
         obs = Observation(self.time, q, qd, tau, pos, quat, fn / u.force, ff / u.force, pt / u.length, com)
         if self.ball_body is not None:
             bs = pb.getJointStates(self.ball_body, [0, 1, 2], physicsClientId=c)
