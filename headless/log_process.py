@@ -48,6 +48,7 @@ class LogProcess:
 
     def __init__(self, path, header: Header, flush_every: int, engine=None, block: int = 0):
         self.flush_every = flush_every
+        self.engine = engine
         layout = engine.raw_layout() if engine is not None and hasattr(engine, "raw_layout") and block else None
         self.slots = [{k: _shared((block, *shape)) for k, shape in layout.items()} for _ in range(SLOTS)] \
             if layout else []
@@ -112,7 +113,8 @@ class LogProcess:
     def close(self, status: str = "finished", message: str = ""):
         if not self.pid:
             return
-        self._conn.send(("close", (status, message)))
+        # Steps the parent decoded itself (closed-loop controllers) were counted there.
+        self._conn.send(("close", (status, message, getattr(self.engine, "contact_overflow", 0))))
         try:
             while True:
                 kind, payload = self._conn.recv()
@@ -158,8 +160,8 @@ def _child(conn, path, header, flush_every, engine, slots):
                 writer.append_steps(engine.decode(raw), state)
                 conn.send(("free", k))
             elif kind == "close":
-                status, message = payload
-                overflow = getattr(engine, "contact_overflow", 0)
+                status, message, parent_overflow = payload
+                overflow = getattr(engine, "contact_overflow", 0) + parent_overflow
                 if overflow:
                     writer.note("contact_overflow_steps", overflow)
                 writer.close(status, message)

@@ -87,11 +87,6 @@ def _controller_step(controller, t, obs) -> Action:
     return Action.from_dict(a, f"the {controller.kind} controller") if not isinstance(a, Action) else a
 
 
-def _check(obs, scale: float, origin: np.ndarray):
-    i, problem = _first_problem(Steps.stack([obs]), scale, origin)
-    return problem
-
-
 def _first_problem(steps: Steps, scale: float, origin: np.ndarray) -> tuple[int, str | None]:
     """The first step that diverged and why, or (len(steps), None)."""
     n = len(steps)
