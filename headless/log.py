@@ -21,8 +21,9 @@ from scan2sim.errors import UserError
 FORMAT = "scan2sim-run"
 FORMAT_VERSION = 1
 CHUNK_STEPS = 512
-"""The most steps in one HDF5 chunk; by default a writer flushing every n < 512 steps uses
-chunks of n, so that each flush writes whole chunks (a flush splitting a chunk costs more)."""
+"""The most steps in one HDF5 chunk. The runner's log process asks for chunks as long as
+its flushes, so that each flush writes whole chunks (a flush splitting a chunk costs more)."""
+DEFAULT_CHUNK_STEPS = 256
 
 STEP_FIELDS = {
     # name -> shape per step, as a function of (n_dofs, n_links)
@@ -65,7 +66,7 @@ class LogWriter:
         self.path = Path(path)
         self.header = header
         self.flush_every = max(1, int(flush_every))
-        self.chunk_steps = min(CHUNK_STEPS, max(1, int(chunk_steps or self.flush_every)))
+        self.chunk_steps = min(CHUNK_STEPS, max(1, int(chunk_steps))) if chunk_steps else DEFAULT_CHUNK_STEPS
         self.n_complete = 0
         nd, nl = len(header.dof_names), len(header.link_names)
         self._shapes = {k: f(nd, nl) for k, f in STEP_FIELDS.items()}
