@@ -92,6 +92,18 @@ def raw_loop(engine_name: str, steps: int) -> float:
         src.close()
 
 
+def bare_loop(steps: int) -> float:
+    """MuJoCo's raw loop on the model without the sensors the engine adds for the log
+    (their cost inside mj_step is logging cost, which raw_loop counts as engine time)."""
+    from scan2sim.headless.engines.mujoco_engine import MuJoCoEngine
+    add = MuJoCoEngine._add_sensors
+    MuJoCoEngine._add_sensors = lambda self: None
+    try:
+        return raw_loop("mujoco", steps)
+    finally:
+        MuJoCoEngine._add_sensors = add
+
+
 def full_runner(engine_name: str, steps: int, out: Path) -> float:
     """Seconds of the runner's loop (controller, observation, log) for `steps` steps."""
     r = simulate(RunConfig(str(SDF), str(out), Replay(ANGLES), engine=engine_name, units="mm-g",
@@ -111,11 +123,17 @@ def sweep_time(engine_name: str, runs: int, duration: float, workers: int, out: 
 
 
 def overhead(engine_name: str, steps: int, reps: int, tmp: Path) -> None:
-    raw, full = [], []
+    raw, full, bare = [], [], []
     for k in range(reps):
         raw.append(raw_loop(engine_name, steps))
         full.append(full_runner(engine_name, steps, tmp / f"{engine_name}{k}.h5"))
+        if engine_name == "mujoco":
+            bare.append(bare_loop(steps))
     r, f = statistics.median(raw), statistics.median(full)
+    if bare:
+        b = statistics.median(bare)
+        print(f"{engine_name:8s} bare step loop: median {b / steps * 1e3:.3f} ms/step (no logging sensors; "
+              f"the full runner is {(f / b - 1) * 100:+.1f} % over it)")
     print(f"{engine_name:8s} raw step loop : median {r / steps * 1e3:.3f} ms/step "
           f"(runs {', '.join(f'{x / steps * 1e3:.2f}' for x in raw)})")
     print(f"{engine_name:8s} full runner   : median {f / steps * 1e3:.3f} ms/step "
