@@ -59,6 +59,12 @@ class Header:
     """Controller state name -> width of its per-step vector."""
 
 
+def one_step(obs, controller_state: dict | None = None):
+    """One observation and its controller state as a block of one step (append_steps' arguments)."""
+    from .engines.base import Steps
+    return Steps.stack([obs]), {k: np.asarray(v)[None] for k, v in (controller_state or {}).items()}
+
+
 class LogWriter:
     """Append steps with `append(obs, controller_state)`; `close(status, message)`."""
 
@@ -119,8 +125,7 @@ class LogWriter:
 
     def append(self, obs, controller_state: dict | None = None):
         """Append one step (an engines.base.Observation)."""
-        from .engines.base import Steps
-        self.append_steps(Steps.stack([obs]), {k: np.asarray(v)[None] for k, v in (controller_state or {}).items()})
+        self.append_steps(*one_step(obs, controller_state))
 
     def append_steps(self, steps, controller_state: dict | None = None):
         """Append a block of steps (engines.base.Steps) with the controller state per step."""

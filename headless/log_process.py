@@ -23,7 +23,7 @@ import numpy as np
 
 from scan2sim.errors import UserError
 
-from .log import Header, LogWriter
+from .log import Header, LogWriter, one_step
 
 SLOTS = 2
 
@@ -100,8 +100,7 @@ class LogProcess:
         self._conn.send(("raw", (k, n, small, state)))
 
     def append(self, obs, controller_state=None):
-        from .engines.base import Steps
-        self.append_steps(Steps.stack([obs]), {k: np.asarray(v)[None] for k, v in (controller_state or {}).items()})
+        self.append_steps(*one_step(obs, controller_state))
 
     def append_steps(self, steps, controller_state=None):
         self._conn.send(("steps", (steps, controller_state)))

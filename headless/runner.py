@@ -162,11 +162,11 @@ def _run(cfg, source, engine) -> RunResult:
     start = {**engine.start_q, **ctrl.start()}
     engine.start_q = start
     tether = set(engine.tether_dofs)
+    held = [n for n in engine.dof_names if n not in tether or cfg.scene.holds_tether]
+    """What is held at its start when no controller drives it."""
     driven = ctrl.driven()
-    locked: list[str] = []
     if driven is not None:
-        locked = [n for n in engine.dof_names if n not in driven and (n not in tether or cfg.scene.holds_tether)]
-        engine.lock(locked, start)
+        engine.lock([n for n in held if n not in driven], start)
     engine.build_scene(start, ctrl.postures())
     duration = cfg.duration if cfg.duration is not None else getattr(ctrl, "duration", None)
     if duration is None or duration <= 0:
@@ -183,7 +183,6 @@ def _run(cfg, source, engine) -> RunResult:
     writer = LogProcess(cfg.out, header, flush_every=block, engine=engine, block=block) if cfg.log else None
     if writer and getattr(engine, "ground_height", None) is not None:
         writer.note("ground_height", float(engine.ground_height))
-    held = [n for n in engine.dof_names if n not in tether or cfg.scene.holds_tether]
     loop = _StepLoop(engine, ctrl, apply, start, held, writer)
     bar = tqdm(total=round(duration, 6), unit="sim s", disable=not cfg.progress, leave=False,
                bar_format="{l_bar}{bar}| {n:.3f}/{total:.3f} sim s [{elapsed}<{remaining}{postfix}]")

@@ -343,11 +343,15 @@ class MuJoCoEngine:
         `max_force` is not applied in MuJoCo (its default never binds in PyBullet either)."""
         dt = self.timestep
         kp, kd = np.asarray(kp, float), np.asarray(kd, float)
-        lead = np.divide(kd * dt, kp, out=np.zeros_like(kp), where=kp > 0)
-        self._target[cols] = (np.asarray(q) + lead * np.asarray(qd)) * self._pos_scale[cols]
+        self._target[cols] = self._equality_targets(cols, q, qd, kp, kd)
         self._stiff[cols] = kp / dt ** 2
         self._damp[cols] = kd / dt
         self._mode[cols] = 1
+
+    def _equality_targets(self, cols, q, qd, kp, kd) -> np.ndarray:
+        """The PD equalities' target q* + (Kd dt / Kp) q̇* in file units (q, qd: one row or a block)."""
+        lead = np.divide(kd * self.timestep, kp, out=np.zeros_like(kp), where=kp > 0)
+        return (np.asarray(q) + lead * np.asarray(qd)) * self._pos_scale[cols]
 
     def set_torques(self, cols, tau):
         self._pd[cols] = np.asarray(tau) * self._force_scale[cols]
@@ -377,7 +381,7 @@ class MuJoCoEngine:
         """Per-step shapes of the arrays plan_raw records."""
         m = self.m
         return {"qpos": (m.nq,), "qvel": (m.nv,), "xpos": (m.nbody, 3), "xquat": (m.nbody, 4),
-                "sens": (m.nsensordata,), "act": (m.nv,), "eqf": (self.m.neq,)}
+                "sens": (m.nsensordata,), "act": (m.nv,), "eqf": (m.neq,)}
 
     def plan_raw(self, cols, q, qd, kp, kd, max_force, out: dict | None = None) -> dict:
         """The step loop with nothing in Python but the target update, mj_step and copies
@@ -391,9 +395,7 @@ class MuJoCoEngine:
         self._throw()
         self._prepare()
         m, d = self.m, self.d
-        lead = np.divide(np.asarray(kd, float) * self.timestep, np.asarray(kp, float),
-                         out=np.zeros(len(cols)), where=np.asarray(kp, float) > 0)
-        targets = (np.asarray(q) + lead * np.asarray(qd)) * self._pos_scale[cols]
+        targets = self._equality_targets(cols, q, qd, np.asarray(kp, float), np.asarray(kd, float))
         eq_rows = self._eq[cols]
         # The PD equalities were added in one run: write the targets of all of them through one
         # strided view (the unplanned ones keep their values) instead of a scattered index.
@@ -444,11 +446,9 @@ class MuJoCoEngine:
                      empty, empty, empty, empty, self._com_of(raw["sens"]))
 
     def _raw(self, n):
-        m = self.m
-        return {"qpos": np.empty((n, m.nq)), "qvel": np.empty((n, m.nv)), "xpos": np.empty((n, m.nbody, 3)),
-                "xquat": np.empty((n, m.nbody, 4)), "sens": np.empty((n, m.nsensordata)),
-                "act": np.zeros((n, m.nv)), "eqf": np.zeros((n, m.neq)),
-                "applied": self._qfrc_applied[self._vadr].copy()}
+        raw = {k: np.zeros((n, *shape)) for k, shape in self.raw_layout().items()}
+        raw["applied"] = self._qfrc_applied[self._vadr].copy()
+        return raw
 
     def _eq_torque_now(self) -> np.ndarray:
         """Per PD / lock equality id, its joint torque now (a joint equality's Jacobian is +1 on its DoF)."""

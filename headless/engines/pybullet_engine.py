@@ -262,26 +262,26 @@ class PyBulletEngine:
             out.append(1.0 / inv[at[int(self._dof_idx[col])]] / scale)
         return np.asarray(out)
 
+    def _motor(self, cols, kp, kd, max_force):
+        """setJointMotorControlArray's joint indices, the DoFs' position scale and the gain
+        arguments (plain lists: PyBullet reads them faster than NumPy scalars)."""
+        gains = dict(positionGains=np.asarray(kp, float).tolist(), velocityGains=np.asarray(kd, float).tolist(),
+                     forces=(np.asarray(max_force) * self._dof_force_scale[cols]).tolist(), physicsClientId=self.c)
+        return self._dof_idx[cols].tolist(), self._dof_pos_scale[cols], gains
+
     def set_position_targets(self, cols, q, qd, kp, kd, max_force):
         """PyBullet's own PD (POSITION_CONTROL): kp, kd are its positionGain / velocityGain."""
-        s = self._dof_pos_scale[cols]
-        pb.setJointMotorControlArray(
-            self.body, self._dof_idx[cols].tolist(), pb.POSITION_CONTROL, targetPositions=(q * s).tolist(),
-            targetVelocities=(qd * s).tolist(), positionGains=np.asarray(kp, float).tolist(),
-            velocityGains=np.asarray(kd, float).tolist(),
-            forces=(np.asarray(max_force) * self._dof_force_scale[cols]).tolist(), physicsClientId=self.c)
+        idx, s, gains = self._motor(cols, kp, kd, max_force)
+        pb.setJointMotorControlArray(self.body, idx, pb.POSITION_CONTROL, targetPositions=(q * s).tolist(),
+                                     targetVelocities=(qd * s).tolist(), **gains)
 
     def run_plan(self, cols, q, qd, kp, kd, max_force):
         """Set the targets, step, observe, with the targets converted for PyBullet once per
         block. Ctrl-C ends the block early: the steps so far are returned and
         `interrupted` holds the exception for the runner to raise once they are logged."""
         from .base import Steps
-        cols = np.asarray(cols, dtype=int)
-        idx = self._dof_idx[cols].tolist()
-        s = self._dof_pos_scale[cols]
+        idx, s, gains = self._motor(np.asarray(cols, dtype=int), kp, kd, max_force)
         qs, qds = (np.asarray(q) * s).tolist(), (np.asarray(qd) * s).tolist()
-        gains = dict(positionGains=np.asarray(kp, float).tolist(), velocityGains=np.asarray(kd, float).tolist(),
-                     forces=(np.asarray(max_force) * self._dof_force_scale[cols]).tolist(), physicsClientId=self.c)
         body, control, out = self.body, pb.POSITION_CONTROL, []
         self.interrupted = None
         try:
