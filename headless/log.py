@@ -113,9 +113,10 @@ class LogWriter:
             g = f.require_group("ball")
             for k, v in h.ball.items():
                 g.attrs[k] = v
-        for k, shape in self._shapes.items():
-            f.create_dataset(k, shape=(0, *shape), maxshape=(None, *shape), dtype="f8",
-                             chunks=(self.chunk_steps, *shape), fillvalue=np.nan)
+        # Dataset handles kept: a lookup by name costs about 0.15 ms, a dozen per flush.
+        self._datasets = {k: f.create_dataset(k, shape=(0, *shape), maxshape=(None, *shape), dtype="f8",
+                                              chunks=(self.chunk_steps, *shape), fillvalue=np.nan)
+                          for k, shape in self._shapes.items()}
         f["times"].attrs["unit"] = "s"
         for k, unit in (("joints/position", "rad or m"), ("joints/velocity", "rad/s or m/s"),
                         ("joints/torque", "N m or N"), ("links/position", "m"), ("contacts/normal_force", "N"),
@@ -153,10 +154,12 @@ class LogWriter:
         f = self._file
         n = self.n_complete
         for k, blocks in self._buffer.items():
-            d = f[k]
+            d = self._datasets[k]
             d.resize(n + n_new, axis=0)
-            d[n:n + n_new] = np.concatenate([np.asarray(x, dtype=float).reshape((-1, *self._shapes[k]))
-                                             for x in blocks])
+            shape = (-1, *self._shapes[k])
+            data = (np.asarray(blocks[0], dtype=float).reshape(shape) if len(blocks) == 1 else
+                    np.concatenate([np.asarray(x, dtype=float).reshape(shape) for x in blocks]))
+            d.write_direct(np.ascontiguousarray(data), dest_sel=np.s_[n:n + n_new])
             blocks.clear()
         self._pending = 0
         # Data first, then the count: a kill between the two only loses the newest block.

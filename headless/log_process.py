@@ -50,7 +50,8 @@ class LogProcess:
         self.flush_every = flush_every
         self.engine = engine
         layout = engine.raw_layout() if engine is not None and hasattr(engine, "raw_layout") and block else None
-        self.slots = [{k: _shared((block, *shape)) for k, shape in layout.items()} for _ in range(SLOTS)] \
+        self.slots = [{k: _shared((block, *shape), dtype) for k, (shape, dtype) in layout.items()}
+                      for _ in range(SLOTS)] \
             if layout else []
         self._free = list(range(len(self.slots)))
         self._conn, child = Pipe()

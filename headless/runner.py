@@ -115,15 +115,14 @@ def _first_problem(steps: Steps, scale: float, origin: np.ndarray) -> tuple[int,
 
 
 def _block_length(block: int, left: int) -> int:
-    """Steps in the next block: `block`, except that the run ends on a short block, so
-    that the log process writes the last long one while the short one runs (a flush
-    costs about 12 ms, hidden by TAIL MuJoCo steps of NeuroMechFly)."""
-    if left > block + block // 4:
-        return block
-    return min(block, left - TAIL if left > 2 * TAIL else left)
+    """Steps in the next block: `block`, except near the end, where blocks halve down to
+    TAIL steps, so that the log process writes each block while the next, half as long,
+    runs, and the run waits only for the last, short one (a flush costs about 5 ms plus
+    30-40 µs a step on NeuroMechFly in MuJoCo; a step costs 170 µs)."""
+    return min(block, left if left <= TAIL else -(-left // 2))
 
 
-TAIL = 96
+TAIL = 64
 
 
 def _diverged(t: float, problem: str) -> str:

@@ -56,3 +56,60 @@ def test_blocks_cover_the_run_and_fit_the_shared_slots(block):
             sizes.append(b)
             left -= b
         assert sum(sizes) == n
+
+
+def test_blocks_shrink_towards_the_end_so_the_last_flush_is_short():
+    from scan2sim.headless.runner import TAIL, _block_length
+    left, sizes = 2000, []
+    while left:
+        sizes.append(_block_length(500, left))
+        left -= sizes[-1]
+    assert sizes[:3] == [500, 500, 500]
+    assert sizes[-1] <= TAIL
+    tail = sizes[3:]
+    assert all(b <= a for a, b in zip(tail, tail[1:]))
+    assert all(b >= a // 2 for a, b in zip(tail, tail[1:]))
+
+
+def test_mujoco_contacts_and_poses_match_mujocos_own_functions():
+    """Per-link contact forces from the one all-contacts sensor equal MuJoCo's
+    mj_contactForce summed over each link's contacts (an independent loop), and the
+    logged link poses are those of the logged joint state."""
+    import mujoco
+    from scan2sim.headless.engines import make_engine
+    from scan2sim.headless.scene import Physics
+    from scan2sim.headless.source import open_source
+
+    src = open_source(SDF, "mujoco", "mm-g", allow_outside_paths=True, strip_tether=True)
+    e = make_engine(src, Scene("flat"), Physics())
+    try:
+        e.build_scene(e.start_q)
+        m, d = e.m, e.d
+        u = e.u
+        touched = 0
+        for i in range(160):
+            e.step()
+            if i % 8:
+                continue
+            obs = e.observe()
+            want = np.zeros((len(e.link_names), 3))
+            f6 = np.zeros(6)
+            for k in range(d.ncon):
+                c = d.contact[k]
+                mujoco.mj_contactForce(m, d, k, f6)
+                world = c.frame.reshape(3, 3).T @ f6[:3]  # contact frame -> world: on geom2
+                for geom, sign in ((c.geom[0], -1.0), (c.geom[1], 1.0)):
+                    name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, m.geom_bodyid[geom])
+                    if name in e.link_names:
+                        want[e.link_names.index(name)] += sign * world / u.force
+            got = obs.contact_normal + obs.contact_friction
+            np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-15)
+            touched += int((np.abs(want).sum(1) > 0).sum())
+            mujoco.mj_kinematics(m, d)  # d's poses are from before the step's integration
+            body = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n) for n in e.link_names]
+            np.testing.assert_allclose(obs.link_pos, d.xpos[body] / u.length, rtol=0, atol=1e-15)
+            np.testing.assert_allclose(obs.link_quat, d.xquat[body], rtol=0, atol=1e-15)
+        assert touched > 20
+    finally:
+        e.close()
+        src.close()

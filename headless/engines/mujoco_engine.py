@@ -40,12 +40,13 @@ unconstrained acceleration leaks through, and a tarsal segment of a few µg carr
 body's weight has a huge one (at the default 0.9–0.95 the legs buckled)."""
 PARK = 1e3
 """Projectiles wait this many body lengths away until thrown."""
-CONTACT_SLOTS = 4
-"""Per link, the largest this many contacts (MuJoCo's `maxforce`) give the normal force;
-the link's total contact force and its point are exact however many touch it."""
-NET, EACH = 1 | 2 | 16, 1 | 2 | 32
-"""Contact sensor fields (mjtConDataField bits): found, force, pos / found, force, normal."""
-NETFORCE, MAXFORCE = 3, 2
+CONTACT_SLOTS = 64
+"""Contacts one step can report (the NeuroMechFly replay touches at most 13 at a time);
+steps with more are counted in the log (`contact_overflow_steps`), their extra contacts
+left out of the per-link forces."""
+CONTACT_FIELDS = 1 | 2 | 16 | 32 | 64
+"""Contact sensor fields (mjtConDataField bits): found, force, pos, normal, tangent."""
+SLOT = 1 + 3 + 3 + 3 + 3
 
 
 def _centred_inertial(body, mass: float, inertia: float):
@@ -92,8 +93,8 @@ class MuJoCoEngine:
             raise UserError(f"MuJoCo cannot compile model {self.source.given} with its scene ({e})") from None
         self.d = d = mujoco.MjData(self.m)
         # MjData's fixed-size arrays, fetched once: each attribute access builds a new view
-        # (about a microsecond), and observe() needs a dozen per step.
-        self._qpos, self._qvel, self._xpos, self._xquat, self._xipos = d.qpos, d.qvel, d.xpos, d.xquat, d.xipos
+        # (about a microsecond), and the step loop copies several per step.
+        self._qpos, self._qvel, self._xipos = d.qpos, d.qvel, d.xipos
         self._qfrc_applied, self._qfrc_actuator, self._sens = d.qfrc_applied, d.qfrc_actuator, d.sensordata
 
     def _index(self):
@@ -152,22 +153,16 @@ class MuJoCoEngine:
     def _index_sensors(self):
         m = self.m
         adr = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_SENSOR, i): int(m.sensor_adr[i]) for i in range(m.nsensor)}
-        rows = [(r, adr[f"scan2sim_net_{n}"], adr[f"scan2sim_each_{n}"]) for r, n in enumerate(self.link_names)
-                if f"scan2sim_net_{n}" in adr]
-        self._contact_rows = np.array([r for r, _, _ in rows], dtype=int)
-        width = 7 * (1 + CONTACT_SLOTS)
-        starts = np.array([a for _, a, _ in rows], dtype=int)
-        if len(rows) and all(b == a + 7 for _, a, b in rows) and np.all(np.diff(starts) == width):
-            self._contact_span = slice(int(starts[0]), int(starts[0]) + width * len(rows))
-        else:
-            self._contact_span = np.concatenate([np.arange(a, a + 7).tolist() + np.arange(b, b + 7 * CONTACT_SLOTS).tolist()
-                                                 for _, a, b in rows]).astype(int) if rows else slice(0, 0)
-        roots = [b for b in range(1, m.nbody) if m.body_parentid[b] == 0 and b in set(self._fly_bodies.tolist())]
+        start = adr.get("scan2sim_contacts")
+        self._contact_span = slice(start, start + SLOT * CONTACT_SLOTS) if start is not None else None
         self.contact_overflow = 0
-        """Link-steps with more contacts than CONTACT_SLOTS (their smallest normal forces count as friction)."""
-        self._com_adr = [adr[f"scan2sim_com_{k}"] for k in range(len(roots)) if f"scan2sim_com_{k}" in adr]
-        self._com_w = m.body_subtreemass[roots] if len(self._com_adr) == len(roots) else None
-        self._ball_adr = adr.get("scan2sim_ball_angvel")
+        """Steps with more contacts than CONTACT_SLOTS (the extra ones are left out)."""
+        self._geom_row = self._row[m.geom_bodyid]
+        roots = [b for b in range(1, m.nbody) if m.body_parentid[b] == 0 and b in set(self._fly_bodies.tolist())]
+        free = [j for j in range(m.njnt) if m.jnt_type[j] == int(mujoco.mjtJoint.mjJNT_FREE)
+                and m.jnt_bodyid[j] in set(roots)]
+        self._free_qadr = np.array([m.jnt_qposadr[j] for j in free], dtype=int)
+        self._kin = None
 
     # -- scene -------------------------------------------------------------------------------------------
     def lock(self, names: list[str], q: dict[str, float]):
@@ -241,26 +236,13 @@ class MuJoCoEngine:
         self._inertia = self._effective_inertia_now()
 
     def _add_sensors(self):
-        """What the log records, computed by MuJoCo in the step itself: per link that can touch
-        anything, its net contact force and point and its largest contacts' normal forces;
-        the body's centre of mass; the ball's angular velocity."""
-        bodies = {}
-        for g in self.spec.geoms:
-            if (g.contype or g.conaffinity) and g.parent.name in set(self.link_names):
-                bodies[g.parent.name] = True
-        contact = mujoco.mjtSensor.mjSENS_CONTACT
-        for name in (n for n in self.link_names if n in bodies):
-            self.spec.add_sensor(name=f"scan2sim_net_{name}", type=contact, objtype=mujoco.mjtObj.mjOBJ_BODY,
-                                 objname=name, intprm=[NET, NETFORCE, 1])
-            self.spec.add_sensor(name=f"scan2sim_each_{name}", type=contact, objtype=mujoco.mjtObj.mjOBJ_BODY,
-                                 objname=name, intprm=[EACH, MAXFORCE, CONTACT_SLOTS])
-        roots = [b.name for b in self.spec.worldbody.bodies if not b.name.startswith("scan2sim_")]
-        for k, root in enumerate(roots):
-            self.spec.add_sensor(name=f"scan2sim_com_{k}", type=mujoco.mjtSensor.mjSENS_SUBTREECOM,
-                                 objtype=mujoco.mjtObj.mjOBJ_BODY, objname=root)
-        if self.scene.ball is not None:
-            self.spec.add_sensor(name="scan2sim_ball_angvel", type=mujoco.mjtSensor.mjSENS_FRAMEANGVEL,
-                                 objtype=mujoco.mjtObj.mjOBJ_BODY, objname="scan2sim_ball")
+        """The contacts of each step, computed by MuJoCo in the step itself: one sensor
+        that reports every contact (force, point, frame), in MuJoCo's contact order, so
+        that the geoms recorded beside it say which links touched. Per-link sensors
+        cost 20 µs a step on NeuroMechFly (each scans every contact); this one costs 1."""
+        if any(g.contype or g.conaffinity for g in self.spec.geoms):
+            self.spec.add_sensor(name="scan2sim_contacts", type=mujoco.mjtSensor.mjSENS_CONTACT,
+                                 intprm=[CONTACT_FIELDS, 0, CONTACT_SLOTS])
 
     def _add_armature(self):
         """Armature on the body's hinges that have none (not on support DoFs). A 0.3 µg
@@ -377,16 +359,17 @@ class MuJoCoEngine:
     def run_plan(self, cols, q, qd, kp, kd, max_force):
         return self.decode(self.plan_raw(cols, q, qd, kp, kd, max_force))
 
-    def raw_layout(self) -> dict[str, tuple]:
-        """Per-step shapes of the arrays plan_raw records."""
-        m = self.m
-        return {"qpos": (m.nq,), "qvel": (m.nv,), "xpos": (m.nbody, 3), "xquat": (m.nbody, 4),
-                "sens": (m.nsensordata,), "act": (m.nv,), "eqf": (m.neq,)}
+    def raw_layout(self) -> dict[str, tuple[tuple, type]]:
+        """Per-step shape and dtype of each array plan_raw records."""
+        m, f = self.m, np.float64
+        return {"qpos": ((m.nq,), f), "qvel": ((m.nv,), f), "sens": ((m.nsensordata,), f),
+                "geom": ((CONTACT_SLOTS, 2), np.int32), "act": ((m.nv,), f), "eqf": ((m.neq,), f)}
 
     def plan_raw(self, cols, q, qd, kp, kd, max_force, out: dict | None = None) -> dict:
         """The step loop with nothing in Python but the target update, mj_step and copies
-        of MuJoCo's arrays (the sensors computed in the step hold the contacts) into `out`
-        (arrays with a leading step axis, e.g. shared memory); `decode` makes them observations."""
+        of what only the step knows (state, contacts, constraint forces) into `out`
+        (arrays with a leading step axis, e.g. shared memory); `decode` computes the rest
+        (link poses, centre of mass) from the state and makes them observations."""
         cols = np.asarray(cols, dtype=int)
         n = len(q)
         self.set_position_targets(cols, q[0], qd[0], kp, kd, max_force)
@@ -407,10 +390,9 @@ class MuJoCoEngine:
         joint_eq = bool(np.all(m.eq_type[active] == int(mujoco.mjtEq.mjEQ_JOINT)))
         raw = {k: v[:n] for k, v in out.items()} if out is not None else self._raw(n)
         raw["applied"] = self._qfrc_applied[self._vadr].copy()
-        qpos, qvel, xpos, xquat, sens, act = self._qpos, self._qvel, self._xpos, self._xquat, self._sens, \
-            self._qfrc_actuator
-        RQ, RV, RX, RR, RS, RA, RE = (raw[k] for k in ("qpos", "qvel", "xpos", "xquat", "sens", "act", "eqf"))
-        ne = len(active)
+        qpos, qvel, sens, act = self._qpos, self._qvel, self._sens, self._qfrc_actuator
+        RQ, RV, RS, RG, RA, RE = (raw[k] for k in ("qpos", "qvel", "sens", "geom", "act", "eqf"))
+        ne, nu = len(active), m.nu
         step, dt = mujoco.mj_step, self.timestep
         for i in range(n):
             if self._pending:
@@ -420,10 +402,10 @@ class MuJoCoEngine:
             self.time += dt
             RQ[i] = qpos
             RV[i] = qvel
-            RX[i] = xpos
-            RR[i] = xquat
             RS[i] = sens
-            if m.nu:
+            g = d.contact.geom
+            RG[i, :len(g)] = g[:CONTACT_SLOTS]
+            if nu:
                 RA[i] = act
             if joint_eq:
                 # Equality rows come first in MuJoCo's constraint list, one per active joint
@@ -436,17 +418,19 @@ class MuJoCoEngine:
         return raw
 
     def quick(self, raw) -> Steps:
-        """What the divergence check needs (time, q, qd, link positions, centre of mass), cheaply."""
+        """What the divergence check needs (time, q, qd, the free roots' positions as link
+        positions and centre of mass), cheaply: hinged links cannot leave their root."""
         n = len(raw["time"])
         empty = np.zeros((n, 0))
         q, qd = raw["qpos"].take(self._qadr, axis=1), raw["qvel"].take(self._vadr, axis=1)
         if not self._all_hinges:
             q, qd = q / self._pos_scale, qd / self._pos_scale
-        return Steps(raw["time"], q, qd, empty, raw["xpos"].take(self._body, axis=1) / self.u.length,
-                     empty, empty, empty, empty, self._com_of(raw["sens"]))
+        roots = raw["qpos"][:, self._free_qadr[:, None] + np.arange(3)] / self.u.length
+        com = roots.mean(axis=1) if len(self._free_qadr) else np.zeros((n, 3))
+        return Steps(raw["time"], q, qd, empty, roots, empty, empty, empty, empty, com)
 
     def _raw(self, n):
-        raw = {k: np.zeros((n, *shape)) for k, shape in self.raw_layout().items()}
+        raw = {k: np.zeros((n, *shape), dtype) for k, (shape, dtype) in self.raw_layout().items()}
         raw["applied"] = self._qfrc_applied[self._vadr].copy()
         return raw
 
@@ -484,23 +468,87 @@ class MuJoCoEngine:
 
     def observe(self) -> Observation:
         raw = self._raw(1)
-        raw["qpos"][0], raw["qvel"][0], raw["xpos"][0] = self._qpos, self._qvel, self._xpos
-        raw["xquat"][0], raw["sens"][0], raw["act"][0] = self._xquat, self._sens, self._qfrc_actuator
+        raw["qpos"][0], raw["qvel"][0], raw["sens"][0], raw["act"][0] = self._qpos, self._qvel, self._sens, \
+            self._qfrc_actuator
+        g = self.d.contact.geom
+        raw["geom"][0, :len(g)] = g[:CONTACT_SLOTS]
         active = np.flatnonzero(self.d.eq_active)
         raw["eqf"][0, :len(active)] = self._eq_torque_now()[active]
         raw["time"], raw["active"] = np.array([self.time]), active
         return self.decode(raw).row(0)
 
-    def _com_of(self, sens) -> np.ndarray:
-        if self._com_w is not None and len(self._com_w):
-            parts = np.stack([sens[:, a:a + 3] for a in self._com_adr], axis=1)
-            return np.einsum("r,nrk->nk", self._com_w, parts) / self._com_w.sum() / self.u.length
-        return np.repeat(self._com()[None], len(sens), axis=0)  # before the scene adds its sensors
+    def _kinematics(self, qpos, qvel):
+        """Link poses, centre of mass and the ball's angular velocity at each recorded state,
+        from MuJoCo's own kinematics on a scratch MjData (consistent with the joint state,
+        where the step's arrays hold the poses from before its integration)."""
+        m, u = self.m, self.u
+        if self._kin is None:
+            self._kin = mujoco.MjData(m)
+        k = self._kin
+        n = len(qpos)
+        xpos, xquat, xipos = np.empty((n, m.nbody, 3)), np.empty((n, m.nbody, 4)), np.empty((n, m.nbody, 3))
+        ball = self._ball_jnt is not None
+        axes = np.empty((n, 3, 3)) if ball else None
+        kq, kx, kr, ki, ka = k.qpos, k.xpos, k.xquat, k.xipos, k.xaxis
+        kinematics = mujoco.mj_kinematics
+        for i in range(n):
+            kq[:] = qpos[i]
+            kinematics(m, k)
+            xpos[i] = kx
+            xquat[i] = kr
+            xipos[i] = ki
+            if ball:
+                axes[i] = ka[self._ball_jnt]
+        body, fly = self._body, self._fly_bodies
+        w = m.body_mass[fly]
+        com = np.einsum("b,nbk->nk", w / max(w.sum(), 1e-300), xipos[:, fly])
+        # The ball's three hinges sit in one body on the world: its angular velocity is the
+        # sum of their world axes times their rates.
+        spin = np.einsum("njk,nj->nk", axes, qvel[:, m.jnt_dofadr[self._ball_jnt]]) if ball else None
+        return xpos[:, body] / u.length, xquat[:, body], com / u.length, spin
+
+    def _contacts(self, sens, geom, nl):
+        """Per link and step: summed normal and friction force (SI, on the link) and the
+        normal-force-weighted contact point, from the step's contact list."""
+        n = len(sens)
+        normal, friction = np.zeros((n, nl, 3)), np.zeros((n, nl, 3))
+        point = np.full((n, nl, 3), np.nan)
+        if self._contact_span is None:
+            return normal, friction, point
+        slots = sens[:, self._contact_span].reshape(n, CONTACT_SLOTS, SLOT)
+        found = slots[:, 0, 0].astype(int)
+        self.contact_overflow += int(np.count_nonzero(found > CONTACT_SLOTS))
+        step, slot = np.nonzero(np.arange(CONTACT_SLOTS) < np.minimum(found, CONTACT_SLOTS)[:, None])
+        if not len(step):
+            return normal, friction, point
+        c = slots[step, slot]
+        f, p, nrm, t1 = c[:, 1:4], c[:, 4:7], c[:, 7:10], c[:, 10:13]
+        # MuJoCo's contact frame: normal from geom1 to geom2; the force is what geom1 exerts on geom2.
+        fn = f[:, :1] * nrm
+        ft = f[:, 1:2] * t1 + f[:, 2:3] * np.cross(nrm, t1)
+        weight = np.abs(f[:, 0])
+        acc = np.zeros((n, nl, 3))
+        wsum, count = np.zeros((n, nl)), np.zeros((n, nl))
+        g = geom[step, slot].astype(int)
+        for side, sign in ((0, -1.0), (1, 1.0)):
+            row = self._geom_row[g[:, side]]
+            on = row >= 0
+            at = (step[on], row[on])
+            np.add.at(normal, at, sign * fn[on])
+            np.add.at(friction, at, sign * ft[on])
+            np.add.at(acc, at, (weight[on] + 1e-300)[:, None] * p[on])
+            np.add.at(wsum, at, weight[on] + 1e-300)
+            np.add.at(count, at, 1)
+        touch = count > 0
+        point[touch] = acc[touch] / wsum[touch][:, None]
+        u = self.u
+        return normal / u.force, friction / u.force, point / u.length
 
     def decode(self, raw) -> Steps:
-        """MuJoCo's arrays over steps -> SI observations (vectorised over the steps)."""
+        """MuJoCo's arrays over steps -> SI observations (vectorised over the steps, but for
+        the kinematics, which MuJoCo computes per state)."""
         m, u = self.m, self.u
-        n, nl = len(raw["time"]), len(self.link_names)
+        nl = len(self.link_names)
         q = raw["qpos"][:, self._qadr] / self._pos_scale
         qd = raw["qvel"][:, self._vadr] / self._pos_scale
         tau = raw["applied"] + raw["act"][:, self._vadr]
@@ -508,29 +556,13 @@ class MuJoCoEngine:
         ok = cols >= 0
         tau[:, cols[ok]] += raw["eqf"][:, :len(cols)][:, ok]
         tau /= self._force_scale
-        sens = raw["sens"]
-        normal, friction = np.zeros((n, nl, 3)), np.zeros((n, nl, 3))
-        point = np.full((n, nl, 3), np.nan)
-        if len(self._contact_rows):
-            per_link = sens[:, self._contact_span].reshape(n, len(self._contact_rows), -1)
-            # Only the few link-steps that touch something: per link and step the sensors
-            # give found, force, pos (net) then per slot found, force, normal (largest contacts).
-            hit = np.nonzero(per_link[..., 0] > 0)
-            touch = per_link[hit]
-            slots = touch[:, 7:].reshape(-1, CONTACT_SLOTS, 7)
-            # The sensor reports the force the link exerts and normals pointing away from it.
-            total = -touch[:, 1:4]
-            fn = -np.einsum("ks,ksj->kj", slots[..., 1], slots[..., 4:7])
-            rows = (hit[0], self._contact_rows[hit[1]])
-            normal[rows], friction[rows], point[rows] = fn, total - fn, touch[:, 4:7]
-            self.contact_overflow += int(np.count_nonzero(touch[:, 0] > CONTACT_SLOTS))
-        com = self._com_of(sens)
-        steps = Steps(raw["time"], q, qd, tau, raw["xpos"][:, self._body] / u.length, raw["xquat"][:, self._body],
-                      normal / u.force, friction / u.force, point / u.length, com)
+        pos, quat, com, ball = self._kinematics(raw["qpos"], raw["qvel"])
+        normal, friction, point = self._contacts(raw["sens"], raw["geom"], nl)
+        steps = Steps(raw["time"], q, qd, tau, pos, quat, normal, friction, point, com)
         if self._ball_jnt is not None:
             steps.ball_rotation = raw["qpos"][:, m.jnt_qposadr[self._ball_jnt]]
-            steps.ball_angular_velocity = sens[:, self._ball_adr:self._ball_adr + 3]
+            steps.ball_angular_velocity = ball
         return steps
 
     def close(self):
-        self.m = self.d = None
+        self.m = self.d = self._kin = None
