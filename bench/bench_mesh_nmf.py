@@ -9,7 +9,8 @@ no decimation) and compared with the originals: Hausdorff (voxels), volume, wate
 Hausdorff: a rigorous upper bound both ways, at most --radius (0.1 voxel) plus
 0.2 voxel over the largest distance found (voxelize.directed_hausdorff); original
 surface inside the part's own solid (interior walls) is left out one way and
-counted. Prints one row per part, the worst figures, the time of each stage and
+counted. Prints one row per part (turned: faces of the original turned round
+before the inside test, see voxelize._orient_patches), the worst figures, the time of each stage and
 the peak resident memory (getrusage: the largest of this process and of its workers)."""
 
 from __future__ import annotations
@@ -79,16 +80,18 @@ def main(argv=None) -> int:
     times["compare"] = time.perf_counter() - t
     print(f"{'part':<11} {'faces':>8} {'closed in':>9} {'holes':>5} {'4+edges':>7} {'wt out':>6} "
           f"{'vol/orig':>8} {'shared':>6} {'thin':>6} {'H vox':>6} {'to':>6} {'back':>6} {'walls':>6} {'wall max':>8} "
-          f"{'exact':>6}")
+          f"{'exact':>6} {'turned':>6}")
     for c in rows:
         r = c.inside
         print(f"{c.name:<11} {c.faces:>8} {'yes' if r.closed else 'no':>9} {r.boundary_edges:>5} "
               f"{r.nonmanifold_edges:>7} {'yes' if c.watertight else 'NO':>6} {c.volume_ratio:>8.4f} "
               f"{r.shared / r.voxels:>6.3f} {r.thin / r.voxels:>6.4f} {c.hausdorff:>6.2f} {c.to_recovered.bound:>6.2f} "
               f"{c.back.bound:>6.2f} {c.to_recovered.walls:>6} {c.to_recovered.wall_worst:>8.2f} "
-              f"{c.to_recovered.exact + c.back.exact:>6}")
+              f"{c.to_recovered.exact + c.back.exact:>6} {r.turned:>6}")
     ok = [c for c in rows if c.watertight and c.hausdorff <= 2 and abs(c.volume_ratio - 1) <= 0.03]
-    print(f"closed published meshes: {sum(c.inside.closed for c in rows)} of {len(rows)}")
+    print(f"closed published meshes: {sum(c.inside.closed for c in rows)} of {len(rows)}; "
+          f"faces turned round (patches wound against the rest): in {sum(c.inside.turned > 0 for c in rows)} "
+          f"parts, {sum(c.inside.turned for c in rows)} in all")
     print(f"watertight out: {sum(c.watertight for c in rows)} of {len(rows)}; "
           f"two-way Hausdorff bound <= 2 voxels: {sum(c.hausdorff <= 2 for c in rows)} "
           f"(original -> recovered {sum(c.to_recovered.bound <= 2 for c in rows)}, "

@@ -7,7 +7,10 @@ three axes, every triangle is rasterised onto the voxel columns it covers and
 counted +1 where the column enters the surface and -1 where it leaves (its
 normal's sign); the running sum along the column is the winding number of the
 voxel centres on it. A column whose sum does not come back to zero crossed a
-hole and casts no vote. The voxel is inside when most of the valid axes say so;
+hole, or a patch wound against the rest of the mesh, and casts no vote. Such
+patches (NeuroMechFly's wings have some) are turned round first: the ones whose
+turning brings the most columns through them back to zero (_orient_patches).
+The voxel is inside when most of the valid axes say so;
 where the valid axes tie or none is valid, the generalized winding number
 (Jacobson et al. 2013: the solid angle of the whole mesh seen from the point,
 over 4 pi) decides.
@@ -54,6 +57,8 @@ class InsideReport:
     """Voxels added for surface thinner than a voxel (included in `voxels`)."""
     shared: int = 0
     """Voxels also inside another part (they carry an overlap id)."""
+    turned: int = 0
+    """Faces turned round before the test: patches wound against the rest (see _orient_patches)."""
 
 
 @dataclass
@@ -83,14 +88,15 @@ def _owns(e0: np.ndarray, e1: np.ndarray, w: np.ndarray) -> np.ndarray:
 
 
 def _column_crossings(tri: np.ndarray, axis: int, shape_pqd: tuple[int, int, int]):
-    """Yield (ip, iq, first voxel after the crossing, +1 enter / -1 leave) for all
-    voxel-centre columns along `axis` crossing the triangles `tri` (grid units, x y z)."""
+    """Yield (ip, iq, first voxel after the crossing, +1 enter / -1 leave, triangle) for
+    all voxel-centre columns along `axis` crossing the triangles `tri` (grid units, x y z)."""
     p_ax, q_ax = [(1, 2), (2, 0), (0, 1)][axis]
     A, B, C = tri[:, 0], tri[:, 1], tri[:, 2]
     P = tri[:, :, [p_ax, q_ax]]
     area = ((P[:, 1, 0] - P[:, 0, 0]) * (P[:, 2, 1] - P[:, 0, 1])
             - (P[:, 1, 1] - P[:, 0, 1]) * (P[:, 2, 0] - P[:, 0, 0]))
     keep = area != 0
+    kept = np.nonzero(keep)[0]
     P, area, A, B, C = P[keep], area[keep], A[keep], B[keep], C[keep]
     # Normals with a positive component along the ray mean the ray leaves the body there.
     sign = np.where(area > 0, -1, 1).astype(np.int16)
@@ -127,22 +133,87 @@ def _column_crossings(tri: np.ndarray, axis: int, shape_pqd: tuple[int, int, int
         w = np.stack([w0[inside], w1[inside], w2[inside]], 1) / area[t, None]
         d = (w * depth[t]).sum(1)
         k = np.clip(np.floor(d).astype(np.int64) + 1, 0, shape_pqd[2])
-        yield ip, iq, k, sign[t]
+        yield ip, iq, k, sign[t], kept[t]
         start = stop
 
 
-def _axis_votes(tri: np.ndarray, shape_xyz: tuple[int, int, int], axis: int):
+def _crossings(tri: np.ndarray, axis: int, shape_pqd: tuple[int, int, int]):
+    """All of _column_crossings at once: (ip, iq, k, sign, triangle), compact dtypes."""
+    parts = list(zip(*_column_crossings(tri, axis, shape_pqd))) or [[np.zeros(0, np.int64)]] * 5
+    dtypes = (np.int32, np.int32, np.int32, np.int8, np.int32)
+    return tuple(np.concatenate(p).astype(d) for p, d in zip(parts, dtypes))
+
+
+def _patches(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Patch id of every face: faces joined across edges they share with exactly one
+    other face that runs the edge the other way (consistently wound manifold pieces)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    m = trimesh.Trimesh(vertices, faces, process=True)
+    if len(m.faces) != len(faces):
+        return np.arange(len(faces))
+    pairs, edges = m.face_adjacency, m.face_adjacency_edges
+    f = m.faces
+
+    def forward(face):
+        a, b = f[face], np.roll(f[face], -1, axis=1)
+        return np.any((a == edges[:, :1]) & (b == edges[:, 1:]), axis=1)
+
+    pairs = pairs[forward(pairs[:, 0]) != forward(pairs[:, 1])]
+    n = len(faces)
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    return connected_components(graph, directed=False)[1]
+
+
+def _orient_patches(patch: np.ndarray, crossings, shape_xyz) -> np.ndarray:
+    """Which faces to turn round: whole patches, chosen greedily while turning one
+    brings columns' signed crossing sums back toward zero (sum over the columns it
+    crosses of |sum| before minus after, > 0). A patch wound against the rest (the
+    published wings have some, joined to the rest across edges of three or four
+    faces) leaves every column through it at +-2 instead of 0, and the generalized
+    winding number near it near 1 outside the body; a column through a hole or an
+    interior wall is one column of many through its patch and does not turn it.
+    Each turn lowers the total of |sum| over all columns, so the loop ends."""
+    keys, signs = [], []
+    offset = 0
+    for axis, (ip, iq, _k, s, f) in enumerate(crossings):
+        n_q = shape_xyz[[(1, 2), (2, 0), (0, 1)][axis][1]]
+        keys.append(np.stack([patch[f], offset + ip.astype(np.int64) * n_q + iq], 1))
+        signs.append(s.astype(np.int64))
+        offset += shape_xyz[[(1, 2), (2, 0), (0, 1)][axis][0]] * n_q
+    turn = np.zeros(int(patch.max(initial=-1)) + 1, bool)
+    keys, signs = np.concatenate(keys), np.concatenate(signs)
+    _, column = np.unique(keys[:, 1], return_inverse=True)
+    total = np.bincount(column, signs)
+    pc, inv = np.unique(np.stack([keys[:, 0], column], 1), axis=0, return_inverse=True)
+    share = np.bincount(inv.ravel(), signs, minlength=len(pc))
+    # A patch entering and leaving a column (share 0) is not changed by turning round there.
+    P, C, share = pc[share != 0, 0], pc[share != 0, 1], share[share != 0]
+    while len(P):
+        gain = np.bincount(P, np.abs(total[C]) - np.abs(total[C] - 2 * share), minlength=len(turn))
+        best = int(np.argmax(gain))
+        if gain[best] <= 0:
+            break
+        sel = P == best
+        np.subtract.at(total, C[sel], 2 * share[sel])
+        share[sel] = -share[sel]
+        turn[best] = ~turn[best]
+    return turn[patch]
+
+
+def _axis_votes(crossings, turned: np.ndarray, shape_xyz: tuple[int, int, int], axis: int):
     """(winding number != 0 at each voxel centre, column valid, column crosses the surface)
-    for rays along `axis`, as (x, y, z) arrays. A column that crosses nothing is not
-    counted valid: in an open seam (mirrored halves that do not quite meet) it would
-    outvote the one axis that runs across the seam through the body."""
+    for rays along `axis`, as (x, y, z) arrays, the `turned` faces counted the other way
+    round. A column that crosses nothing is not counted valid: in an open seam (mirrored
+    halves that do not quite meet) it would outvote the one axis that runs across the
+    seam through the body."""
     p_ax, q_ax = [(1, 2), (2, 0), (0, 1)][axis]
     n_p, n_q, n_d = shape_xyz[p_ax], shape_xyz[q_ax], shape_xyz[axis]
+    ip, iq, k, s, f = crossings
     counts = np.zeros((n_p, n_q, n_d + 1), np.int16)
+    np.add.at(counts, (ip, iq, k), np.where(turned[f], -s, s).astype(np.int16))
     crossed = np.zeros((n_p, n_q), bool)
-    for ip, iq, k, s in _column_crossings(tri, axis, (n_p, n_q, n_d)):
-        np.add.at(counts, (ip, iq, k), s)
-        crossed[ip, iq] = True
+    crossed[ip, iq] = True
     np.cumsum(counts, axis=2, out=counts)
     valid = (counts[:, :, -1] == 0) & crossed
     inside = counts[:, :, :-1] != 0
@@ -182,16 +253,22 @@ def inside_voxels(mesh: trimesh.Trimesh, name: str, origin, h: float, shape_zyx,
     # halves mirrored at the sagittal plane meet in open seams there, and a ray run
     # exactly along such a seam misses both halves.
     g = (np.asarray(mesh.vertices, float) - np.asarray(origin, float)) / h - _NUDGE
-    tri = g[np.asarray(mesh.faces)]
+    faces = np.asarray(mesh.faces)
+    tri = g[faces]
     shape_xyz = tuple(int(v) for v in shape_zyx[::-1])
+    crossings = [_crossings(tri, axis, tuple(shape_xyz[a] for a in ((1, 2, 0), (2, 0, 1), (0, 1, 2))[axis]))
+                 for axis in range(3)]
+    turned = _orient_patches(_patches(g, faces), crossings, shape_xyz)
     votes = np.zeros(shape_xyz, np.uint8)
     valid = np.zeros(shape_xyz, np.uint8)
     empty = np.zeros(shape_xyz, bool)
     for axis in range(3):
-        ins, ok, hit = _axis_votes(tri, shape_xyz, axis)
+        ins, ok, hit = _axis_votes(crossings[axis], turned, shape_xyz, axis)
         votes += ins & ok
         valid += ok
         empty |= ~hit
+    del crossings
+    faces = np.where(turned[:, None], faces[:, ::-1], faces)
     inside = 2 * votes > valid
     disputed = int(((votes > 0) & (votes < valid)).sum())
     # A tie: one valid axis each way, or every column through the voxel crossed a
@@ -201,12 +278,13 @@ def inside_voxels(mesh: trimesh.Trimesh, name: str, origin, h: float, shape_zyx,
     del empty
     if len(idx[0]):
         pts = np.stack(idx, 1).astype(float)
-        w = winding_number(g, np.asarray(mesh.faces), pts)
+        w = winding_number(g, faces, pts)
         inside[idx] = np.abs(w) > 0.5
-    thin = _mark_thin(g, np.asarray(mesh.faces), inside) if thin_sheets else 0
+    thin = _mark_thin(g, faces, inside) if thin_sheets else 0
     closed, boundary, nonmanifold = _edges_report(mesh)
     mask = inside.transpose(2, 1, 0)
-    return mask, InsideReport(name, closed, boundary, nonmanifold, int(mask.sum()), disputed, len(idx[0]), thin)
+    return mask, InsideReport(name, closed, boundary, nonmanifold, int(mask.sum()), disputed, len(idx[0]), thin,
+                              turned=int(turned.sum()))
 
 
 def surface_grid(vertices: np.ndarray, faces: np.ndarray, radius: float, chunk: int = 2_000_000):
