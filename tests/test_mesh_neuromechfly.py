@@ -184,8 +184,7 @@ def test_vtk_backend_label_parts_share_their_boundary():
 @pytest.fixture(scope="module")
 def nmf_subset(nmf_model):
     meshes = model_meshes(nmf_model, SUBSET)
-    # A 0.03-voxel covering radius: the wing's largest distance is 1.93 voxels, the bound 1.96.
-    return meshes, roundtrip(meshes, VOXEL, workers=2, progress=False, radius=0.03)
+    return meshes, roundtrip(meshes, VOXEL, workers=2, progress=False)
 
 
 @pytest.mark.slow
@@ -198,6 +197,10 @@ def test_neuromechfly_segments_come_back_within_two_voxels_and_three_percent(nmf
     assert "RFTarsus4+RFTarsus5" in vol.names.values() and vol.reports["RFTarsus5"].shared > 0
     # The wing's tip membrane is thinner than a voxel: it was marked, one voxel thick.
     assert vol.reports["RWing"].thin > 0
+    # Patches of the published wing are wound against the rest (left as they are, a voxel
+    # 1.75 voxels below the left wing's membrane was taken as inside): they were turned
+    # round, and nothing else was.
+    assert vol.reports["RWing"].turned > 0 and not any(vol.reports[n].turned for n in SUBSET if n != "RWing")
     for c in comparisons:
         assert c.watertight and parts[c.name].is_winding_consistent and parts[c.name].volume > 0, c.name
         assert c.hausdorff <= 2.0, (f"{c.name}: two-way Hausdorff up to {c.hausdorff:.2f} voxels "
