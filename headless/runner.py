@@ -136,6 +136,9 @@ def _physics_record(physics: Physics, engine) -> dict:
     capped = getattr(engine, "damping_capped", None)
     if capped:
         out["pybullet_damping_capped"] = capped
+    loop = getattr(engine, "loop_kind", None)
+    if loop:
+        out["mujoco_step_loop"] = loop
     return out
 
 

@@ -113,3 +113,42 @@ def test_mujoco_contacts_and_poses_match_mujocos_own_functions():
     finally:
         e.close()
         src.close()
+
+
+def test_mujoco_c_step_loop_equals_the_python_loop(monkeypatch):
+    """mujoco_loop.c records bit for bit what the Python loop records, including a
+    projectile thrown in the middle of a block."""
+    from scan2sim.headless.controllers.replay import Replay
+    from scan2sim.headless.engines import make_engine, mujoco_native
+    from scan2sim.headless.scene import Physics, Projectile
+    from scan2sim.headless.source import open_source
+
+    assert mujoco_native.build().exists()
+
+    def record(native):
+        monkeypatch.setenv("SCAN2SIM_NATIVE", "1" if native else "0")
+        mujoco_native._loaded.clear()
+        src = open_source(SDF, "mujoco", "mm-g", allow_outside_paths=True)
+        e = make_engine(src, Scene("treadmill", projectiles=[Projectile(time=0.0301)]), Physics())
+        try:
+            ctrl = Replay(ANGLES)
+            ctrl.setup(e.dof_names, e.timestep, e)
+            e.start_q = {**e.start_q, **ctrl.start()}
+            e.lock([n for n in e.dof_names if n not in ctrl.driven()], e.start_q)
+            e.build_scene(e.start_q, ctrl.postures())
+            plan = ctrl.plan(np.arange(100) * e.timestep)
+            k = len(plan.position_names)
+            raw = e.plan_raw(e.columns(plan.position_names), plan.q, plan.qd, np.full(k, plan.kp),
+                             np.full(k, plan.kd), np.full(k, plan.max_force))
+            assert (mujoco_native.step_loop() is not None) == native
+            return raw, e.time, len(e._pending)
+        finally:
+            e.close()
+            src.close()
+
+    a, ta, pa = record(True)
+    b, tb, pb = record(False)
+    assert ta == tb and pa == pb == 0
+    for key in a:
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+    assert np.ptp(a["qpos"][:, -7]) > 0  # the projectile flew

@@ -13,7 +13,7 @@ CACHE=${SCAN2SIM_CACHE:-$HOME/.cache/scan2sim}
 mkdir -p "$CACHE/wheels"
 
 need_apt=()
-for pkg in libsdformat-dev liburdfdom-tools g++ pkg-config ffmpeg libxi6 libxxf86vm1 libxfixes3 libxrender1 libgl1 libxkbcommon0 libsm6; do
+for pkg in libsdformat-dev liburdfdom-tools gcc g++ pkg-config ffmpeg libxi6 libxxf86vm1 libxfixes3 libxrender1 libgl1 libxkbcommon0 libsm6; do
   dpkg -s "$pkg" >/dev/null 2>&1 || need_apt+=("$pkg")
 done
 if [ ${#need_apt[@]} -gt 0 ]; then
@@ -32,6 +32,8 @@ if [ ! -f .venv/.scan2sim-$(stamp) ]; then
   .venv/bin/pip install -q -e ".[mesh,sim,test]"
   rm -f .venv/.scan2sim-*; touch .venv/.scan2sim-$(stamp)
 fi
+# MuJoCo's step loop in C (built on first use otherwise; cached per MuJoCo version).
+SCAN2SIM_CACHE="$CACHE" .venv/bin/python -m scan2sim.headless.engines.mujoco_native >/dev/null
 
 # Blender's Python ships numpy 1.26, so the bpy venvs pin it and take scan2sim without its
 # own (numpy 2) dependency resolution.

@@ -9,6 +9,8 @@ and diverged on flat ground). Values crossing this interface are SI."""
 
 from __future__ import annotations
 
+import ctypes
+
 import numpy as np
 import mujoco
 
@@ -18,6 +20,7 @@ from scan2sim.exporters.units import gravity
 from ..scene import Physics, Scene
 from ..source import ModelSource
 from .base import Observation, Steps, place_ball
+from .mujoco_native import step_loop
 
 BODY_TYPE, BODY_AFFINITY = 2, 1
 SCENE_TYPE, SCENE_AFFINITY = 1, 2
@@ -234,6 +237,8 @@ class MuJoCoEngine:
         self._pending = sorted(range(len(scene.projectiles)), key=lambda k: scene.projectiles[k].time)
         self.reset(start_q)
         self._inertia = self._effective_inertia_now()
+        self.loop_kind = "c" if step_loop() is not None else "python"
+        """Which plan_raw loop runs (the C one is built here on first use, not in the run)."""
 
     def _add_sensors(self):
         """The contacts of each step, computed by MuJoCo in the step itself: one sensor
@@ -387,9 +392,43 @@ class MuJoCoEngine:
         full = np.repeat(eq_data[None].copy(), n, axis=0)
         full[:, eq_rows - lo] = targets
         active = np.flatnonzero(d.eq_active)
-        joint_eq = bool(np.all(m.eq_type[active] == int(mujoco.mjtEq.mjEQ_JOINT)))
         raw = {k: v[:n] for k, v in out.items()} if out is not None else self._raw(n)
         raw["applied"] = self._qfrc_applied[self._vadr].copy()
+        loop = step_loop()
+        if loop is not None:
+            self._plan_native(loop, raw, full, lo, active, n)
+        else:
+            self._plan_python(raw, full, eq_data, active, n)
+        dt = self.timestep
+        raw["time"] = self.time - dt * np.arange(n - 1, -1, -1)
+        raw["active"] = active
+        return raw
+
+    def _plan_native(self, loop, raw, full, eq_lo, active, n):
+        """plan_raw's loop in C (mujoco_loop.c), stopping where a projectile is due."""
+        fn, step = loop
+        full = np.ascontiguousarray(full)
+        ids = np.ascontiguousarray(active, dtype=np.int32)
+        scratch = np.zeros(max(self.m.neq, 1))
+        arrays = [raw[k] for k in ("qpos", "qvel", "sens", "geom", "act", "eqf")]
+        assert all(a.flags.c_contiguous for a in arrays)
+        time = ctypes.c_double(self.time)
+        i = 0
+        while i < n:
+            due = self.scene.projectiles[self._pending[0]].time if self._pending else np.inf
+            i = fn(step, self.m._address, self.d._address, i, n, eq_lo, full.shape[1], full.ctypes.data,
+                   ids.ctypes.data, len(ids), CONTACT_SLOTS, ctypes.byref(time), self.timestep, due,
+                   *(a.ctypes.data for a in arrays), scratch.ctypes.data)
+            self.time = time.value
+            if i < n:
+                thrown = len(self._pending)
+                self._throw()
+                if len(self._pending) == thrown:
+                    raise RuntimeError("the C step loop stopped for a projectile that is not due")
+
+    def _plan_python(self, raw, full, eq_data, active, n):
+        m, d = self.m, self.d
+        joint_eq = bool(np.all(m.eq_type[active] == int(mujoco.mjtEq.mjEQ_JOINT)))
         qpos, qvel, sens, act = self._qpos, self._qvel, self._sens, self._qfrc_actuator
         RQ, RV, RS, RG, RA, RE = (raw[k] for k in ("qpos", "qvel", "sens", "geom", "act", "eqf"))
         ne, nu = len(active), m.nu
@@ -413,9 +452,6 @@ class MuJoCoEngine:
                 RE[i, :ne] = d.efc_force[:ne]
             else:
                 RE[i, :ne] = self._eq_torque_now()[active]
-        raw["time"] = self.time - dt * np.arange(n - 1, -1, -1)
-        raw["active"] = active
-        return raw
 
     def quick(self, raw) -> Steps:
         """What the divergence check needs (time, q, qd, the free roots' positions as link
