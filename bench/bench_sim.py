@@ -4,7 +4,9 @@
    NeuroMechFly on the treadmill, the replay's PD targets written into the engine each
    step from a precomputed table, nothing else) against the full runner (replay
    controller + observation + HDF5 logging every step) on the same model, scene and
-   step count: the same physics, so the difference is what the runner adds. Repetitions are interleaved (raw, full, raw, full, ...) and the median
+   step count: the same physics, so the difference is what the runner adds. MuJoCo also
+   prints the bare loop (the model without the contact sensor the engine adds for the
+   log) and the runner's own step loop without the log process (plan_raw: C when built). Repetitions are interleaved (raw, full, raw, full, ...) and the median
    of each is compared, so that load from other jobs hits both alike.
 2. A local sweep of N replay runs on 1 process and on 2 processes (the 2-process run
    first and last, the 1-process run between, the mean of the two 2-process runs).
@@ -38,6 +40,32 @@ from scan2sim.headless.sweep import sweep
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "neuromechfly"
 SDF = DATA / "sdf" / "neuromechfly_noLimits.sdf"
 ANGLES = DATA / "walking_fly1_joint_angles.csv"
+
+
+def recording_loop(steps: int) -> float:
+    """MuJoCo's planned loop as the runner runs it (engine.plan_raw: the C loop when built,
+    recording state, contacts and constraint forces into preallocated arrays), without the
+    controller's blocks, the log process or HDF5."""
+    src = open_source(SDF, "mujoco", "mm-g", allow_outside_paths=True)
+    engine = make_engine(src, Scene("treadmill"), Physics())
+    try:
+        ctrl = Replay(ANGLES)
+        ctrl.setup(engine.dof_names, engine.timestep, engine)
+        engine.start_q = {**engine.start_q, **ctrl.start()}
+        engine.lock([n for n in engine.dof_names if n not in ctrl.driven()], engine.start_q)
+        engine.build_scene(engine.start_q, ctrl.postures())
+        plan = ctrl.plan(np.arange(steps) * engine.timestep)
+        k = len(plan.position_names)
+        out = engine._raw(steps)
+        for a in out.values():
+            a.fill(0)  # touch the pages, as the log process's shared slots are
+        t0 = time.perf_counter()
+        engine.plan_raw(engine.columns(plan.position_names), plan.q, plan.qd, np.full(k, plan.kp), np.full(k, plan.kd),
+                        np.full(k, plan.max_force), out=out)
+        return time.perf_counter() - t0
+    finally:
+        engine.close()
+        src.close()
 
 
 def raw_loop(engine_name: str, steps: int) -> float:
@@ -123,17 +151,21 @@ def sweep_time(engine_name: str, runs: int, duration: float, workers: int, out: 
 
 
 def overhead(engine_name: str, steps: int, reps: int, tmp: Path) -> None:
-    raw, full, bare = [], [], []
+    raw, full, bare, rec = [], [], [], []
     for k in range(reps):
         raw.append(raw_loop(engine_name, steps))
         full.append(full_runner(engine_name, steps, tmp / f"{engine_name}{k}.h5"))
         if engine_name == "mujoco":
             bare.append(bare_loop(steps))
+            rec.append(recording_loop(steps))
     r, f = statistics.median(raw), statistics.median(full)
     if bare:
+        from scan2sim.headless.engines.mujoco_native import step_loop
         b = statistics.median(bare)
-        print(f"{engine_name:8s} bare step loop: median {b / steps * 1e3:.3f} ms/step (no logging sensors; "
+        print(f"{engine_name:8s} bare step loop: median {b / steps * 1e3:.3f} ms/step (no logging sensor; "
               f"the full runner is {(f / b - 1) * 100:+.1f} % over it)")
+        print(f"{engine_name:8s} runner's loop : median {statistics.median(rec) / steps * 1e3:.3f} ms/step "
+              f"(plan_raw in {'C' if step_loop() else 'Python'}, recording; no log process)")
     print(f"{engine_name:8s} raw step loop : median {r / steps * 1e3:.3f} ms/step "
           f"(runs {', '.join(f'{x / steps * 1e3:.2f}' for x in raw)})")
     print(f"{engine_name:8s} full runner   : median {f / steps * 1e3:.3f} ms/step "

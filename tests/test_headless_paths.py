@@ -117,7 +117,8 @@ def test_mujoco_contacts_and_poses_match_mujocos_own_functions():
 
 def test_mujoco_c_step_loop_equals_the_python_loop(monkeypatch):
     """mujoco_loop.c records bit for bit what the Python loop records, including a
-    projectile thrown in the middle of a block."""
+    projectile thrown in the middle of a block, and its kinematics decode them to the
+    same link poses, centre of mass and ball spin."""
     from scan2sim.headless.controllers.replay import Replay
     from scan2sim.headless.engines import make_engine, mujoco_native
     from scan2sim.headless.scene import Physics, Projectile
@@ -141,14 +142,17 @@ def test_mujoco_c_step_loop_equals_the_python_loop(monkeypatch):
             raw = e.plan_raw(e.columns(plan.position_names), plan.q, plan.qd, np.full(k, plan.kp),
                              np.full(k, plan.kd), np.full(k, plan.max_force))
             assert (mujoco_native.step_loop() is not None) == native
-            return raw, e.time, len(e._pending)
+            return raw, e.time, len(e._pending), vars(e.decode(raw))
         finally:
             e.close()
             src.close()
 
-    a, ta, pa = record(True)
-    b, tb, pb = record(False)
+    a, ta, pa, sa = record(True)
+    b, tb, pb, sb = record(False)
     assert ta == tb and pa == pb == 0
     for key in a:
         np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+    for key in sa:
+        np.testing.assert_array_equal(sa[key], sb[key], err_msg=key)
+    assert sa["ball_angular_velocity"] is not None
     assert np.ptp(a["qpos"][:, -7]) > 0  # the projectile flew

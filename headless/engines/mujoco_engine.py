@@ -20,7 +20,7 @@ from scan2sim.exporters.units import gravity
 from ..scene import Physics, Scene
 from ..source import ModelSource
 from .base import Observation, Steps, place_ball
-from .mujoco_native import step_loop
+from .mujoco_native import kinematics_loop, step_loop
 
 BODY_TYPE, BODY_AFFINITY = 2, 1
 SCENE_TYPE, SCENE_AFFINITY = 1, 2
@@ -523,24 +523,29 @@ class MuJoCoEngine:
         k = self._kin
         n = len(qpos)
         xpos, xquat, xipos = np.empty((n, m.nbody, 3)), np.empty((n, m.nbody, 4)), np.empty((n, m.nbody, 3))
-        ball = self._ball_jnt is not None
-        axes = np.empty((n, 3, 3)) if ball else None
-        kq, kx, kr, ki, ka = k.qpos, k.xpos, k.xquat, k.xipos, k.xaxis
-        kinematics = mujoco.mj_kinematics
-        for i in range(n):
-            kq[:] = qpos[i]
-            kinematics(m, k)
-            xpos[i] = kx
-            xquat[i] = kr
-            xipos[i] = ki
-            if ball:
-                axes[i] = ka[self._ball_jnt]
+        joints = np.asarray(self._ball_jnt if self._ball_jnt is not None else [], dtype=np.int32)
+        axes = np.empty((n, len(joints), 3))
+        native = kinematics_loop()
+        if native is not None:
+            fn, kinematics = native
+            qpos = np.ascontiguousarray(qpos)
+            fn(kinematics, m._address, k._address, n, qpos.ctypes.data, xpos.ctypes.data, xquat.ctypes.data,
+               xipos.ctypes.data, joints.ctypes.data, len(joints), axes.ctypes.data)
+        else:
+            kq, kx, kr, ki, ka = k.qpos, k.xpos, k.xquat, k.xipos, k.xaxis
+            for i in range(n):
+                kq[:] = qpos[i]
+                mujoco.mj_kinematics(m, k)
+                xpos[i] = kx
+                xquat[i] = kr
+                xipos[i] = ki
+                axes[i] = ka[joints]
         body, fly = self._body, self._fly_bodies
         w = m.body_mass[fly]
         com = np.einsum("b,nbk->nk", w / max(w.sum(), 1e-300), xipos[:, fly])
         # The ball's three hinges sit in one body on the world: its angular velocity is the
         # sum of their world axes times their rates.
-        spin = np.einsum("njk,nj->nk", axes, qvel[:, m.jnt_dofadr[self._ball_jnt]]) if ball else None
+        spin = np.einsum("njk,nj->nk", axes, qvel[:, m.jnt_dofadr[joints]]) if len(joints) else None
         return xpos[:, body] / u.length, xquat[:, body], com / u.length, spin
 
     def _contacts(self, sens, geom, nl):

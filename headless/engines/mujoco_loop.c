@@ -57,3 +57,23 @@ int scan2sim_plan(step_fn step, mjModel* m, mjData* d, int start, int n,
   }
   return n;
 }
+
+
+/* The log process's kinematics: for each of n recorded states, MuJoCo's mj_kinematics on
+   a scratch mjData, and copies of the body poses, centres of mass and (for the treadmill
+   ball) the axes of the given joints. */
+void scan2sim_kinematics(step_fn kinematics, mjModel* m, mjData* d, int n, const mjtNum* qpos,
+                         mjtNum* xpos, mjtNum* xquat, mjtNum* xipos,
+                         const int* joints, int njoints, mjtNum* xaxis) {
+  int nq = m->nq, nb = m->nbody;
+  for (int i = 0; i < n; i++) {
+    memcpy(d->qpos, qpos + (size_t)i * nq, sizeof(mjtNum) * nq);
+    kinematics(m, d);
+    memcpy(xpos + (size_t)i * nb * 3, d->xpos, sizeof(mjtNum) * nb * 3);
+    memcpy(xquat + (size_t)i * nb * 4, d->xquat, sizeof(mjtNum) * nb * 4);
+    memcpy(xipos + (size_t)i * nb * 3, d->xipos, sizeof(mjtNum) * nb * 3);
+    for (int k = 0; k < njoints; k++) {
+      memcpy(xaxis + ((size_t)i * njoints + k) * 3, d->xaxis + 3 * joints[k], sizeof(mjtNum) * 3);
+    }
+  }
+}

@@ -1,4 +1,4 @@
-"""The C step loop (mujoco_loop.c), built on first use with the system C compiler against
+"""The C loops (mujoco_loop.c: the planned step loop, the log's kinematics), built on first use with the system C compiler against
 the headers of the installed MuJoCo, and cached per MuJoCo version and source. Without
 a compiler (or with SCAN2SIM_NATIVE=0) the engine runs the same loop in Python.
 
@@ -54,25 +54,42 @@ def build() -> Path:
     return out
 
 
-def step_loop():
-    """The loaded C function (and mj_step's address to hand it), or None: Python loop."""
-    if "loop" in _loaded:
-        return _loaded["loop"]
-    loop = None
+def _address(fn) -> int:
+    return ctypes.cast(fn, ctypes.c_void_p).value
+
+
+def _functions():
+    if "fns" in _loaded:
+        return _loaded["fns"]
+    fns = None
     if os.environ.get("SCAN2SIM_NATIVE", "1") != "0":
         try:
             lib = ctypes.CDLL(str(build()))
             # The MuJoCo that Python loaded (same file: dlopen returns the loaded copy).
             mj = ctypes.CDLL(str(next(_mujoco_dir().glob("libmujoco.so*"))))
-            fn = lib.scan2sim_plan
             P, I, D = ctypes.c_void_p, ctypes.c_int, ctypes.c_double
-            fn.argtypes = [P, P, P, I, I, I, I, P, P, I, I, P, D, D, P, P, P, P, P, P, P]
-            fn.restype = I
-            loop = (fn, ctypes.cast(mj.mj_step, ctypes.c_void_p).value)
+            plan, kin = lib.scan2sim_plan, lib.scan2sim_kinematics
+            plan.argtypes = [P, P, P, I, I, I, I, P, P, I, I, P, D, D, P, P, P, P, P, P, P]
+            plan.restype = I
+            kin.argtypes = [P, P, P, I, P, P, P, P, P, I, P]
+            kin.restype = None
+            fns = {"plan": (plan, _address(mj.mj_step)), "kinematics": (kin, _address(mj.mj_kinematics))}
         except (OSError, subprocess.CalledProcessError, StopIteration, AttributeError):
-            loop = None
-    _loaded["loop"] = loop
-    return loop
+            fns = None
+    _loaded["fns"] = fns
+    return fns
+
+
+def step_loop():
+    """The C step loop and mj_step's address to hand it, or None: the Python loop runs."""
+    fns = _functions()
+    return fns["plan"] if fns else None
+
+
+def kinematics_loop():
+    """The C kinematics loop and mj_kinematics' address, or None."""
+    fns = _functions()
+    return fns["kinematics"] if fns else None
 
 
 if __name__ == "__main__":
