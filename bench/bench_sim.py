@@ -32,7 +32,7 @@ import numpy as np
 from scan2sim.headless.controllers.base import Action
 from scan2sim.headless.controllers.replay import Replay
 from scan2sim.headless.engines import make_engine
-from scan2sim.headless.runner import RunConfig, simulate
+from scan2sim.headless.runner import RunConfig, set_up, simulate
 from scan2sim.headless.scene import Physics, Scene
 from scan2sim.headless.source import open_source
 from scan2sim.headless.sweep import sweep
@@ -50,10 +50,7 @@ def recording_loop(steps: int) -> float:
     engine = make_engine(src, Scene("treadmill"), Physics())
     try:
         ctrl = Replay(ANGLES)
-        ctrl.setup(engine.dof_names, engine.timestep, engine)
-        engine.start_q = {**engine.start_q, **ctrl.start()}
-        engine.lock([n for n in engine.dof_names if n not in ctrl.driven()], engine.start_q)
-        engine.build_scene(engine.start_q, ctrl.postures())
+        set_up(engine, ctrl, holds_tether=True)
         plan = ctrl.plan(np.arange(steps) * engine.timestep)
         k = len(plan.position_names)
         out = engine._raw(steps)
@@ -76,11 +73,8 @@ def raw_loop(engine_name: str, steps: int) -> float:
     engine = make_engine(src, Scene("treadmill"), Physics())
     try:
         ctrl = Replay(ANGLES)
-        ctrl.setup(engine.dof_names, engine.timestep, engine)
-        engine.start_q = {**engine.start_q, **ctrl.start()}
-        held = [n for n in engine.dof_names if n not in ctrl.driven()]
-        engine.lock(held, engine.start_q)
-        engine.build_scene(engine.start_q, ctrl.postures())
+        _, held = set_up(engine, ctrl, holds_tether=True)
+        held = [n for n in held if n not in ctrl.driven()]
         plan = ctrl.plan(np.arange(steps) * engine.timestep)
         hold = Action(held, np.array([engine.start_q.get(n, 0.0) for n in held]), np.zeros(len(held)))
         cols = engine.columns(plan.position_names)

@@ -142,6 +142,22 @@ def _physics_record(physics: Physics, engine) -> dict:
     return out
 
 
+def set_up(engine, ctrl, holds_tether: bool) -> tuple[dict[str, float], list[str]]:
+    """Set the controller up on the engine and build the scene: the start posture, and the
+    DoFs held at their start when the controller does not drive them (locked for good
+    when the controller says which it drives)."""
+    ctrl.setup(engine.dof_names, engine.timestep, engine)
+    start = {**engine.start_q, **ctrl.start()}
+    engine.start_q = start
+    tether = set(engine.tether_dofs)
+    held = [n for n in engine.dof_names if n not in tether or holds_tether]
+    driven = ctrl.driven()
+    if driven is not None:
+        engine.lock([n for n in held if n not in driven], start)
+    engine.build_scene(start, ctrl.postures())
+    return start, held
+
+
 def simulate(cfg: RunConfig) -> RunResult:
     source = open_source(cfg.model, cfg.engine, cfg.units, allow_outside_paths=cfg.allow_outside_paths,
                          strip_tether=cfg.untether)
@@ -160,16 +176,7 @@ def simulate(cfg: RunConfig) -> RunResult:
 def _run(cfg, source, engine) -> RunResult:
     dt = cfg.physics.timestep
     ctrl = cfg.controller
-    ctrl.setup(engine.dof_names, dt, engine)
-    start = {**engine.start_q, **ctrl.start()}
-    engine.start_q = start
-    tether = set(engine.tether_dofs)
-    held = [n for n in engine.dof_names if n not in tether or cfg.scene.holds_tether]
-    """What is held at its start when no controller drives it."""
-    driven = ctrl.driven()
-    if driven is not None:
-        engine.lock([n for n in held if n not in driven], start)
-    engine.build_scene(start, ctrl.postures())
+    start, held = set_up(engine, ctrl, cfg.scene.holds_tether)
     duration = cfg.duration if cfg.duration is not None else getattr(ctrl, "duration", None)
     if duration is None or duration <= 0:
         raise UserError("give a positive --duration (the controller has no natural length)")

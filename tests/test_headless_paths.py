@@ -8,7 +8,7 @@ import pytest
 from conftest import NMF
 from scan2sim.headless.controllers.replay import Replay
 from scan2sim.headless.log import read_log
-from scan2sim.headless.runner import RunConfig, simulate
+from scan2sim.headless.runner import RunConfig, set_up, simulate
 from scan2sim.headless.scene import Scene
 
 SDF = NMF / "sdf" / "neuromechfly_noLimits.sdf"
@@ -133,10 +133,7 @@ def test_mujoco_c_step_loop_equals_the_python_loop(monkeypatch):
         e = make_engine(src, Scene("treadmill", projectiles=[Projectile(time=0.0301)]), Physics())
         try:
             ctrl = Replay(ANGLES)
-            ctrl.setup(e.dof_names, e.timestep, e)
-            e.start_q = {**e.start_q, **ctrl.start()}
-            e.lock([n for n in e.dof_names if n not in ctrl.driven()], e.start_q)
-            e.build_scene(e.start_q, ctrl.postures())
+            set_up(e, ctrl, holds_tether=True)
             plan = ctrl.plan(np.arange(100) * e.timestep)
             k = len(plan.position_names)
             raw = e.plan_raw(e.columns(plan.position_names), plan.q, plan.qd, np.full(k, plan.kp),
