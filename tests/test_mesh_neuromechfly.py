@@ -224,8 +224,6 @@ def test_voxelize_refuses_a_part_smaller_than_a_voxel():
 
 
 def test_scan2sim_mesh_keeps_overlapping_parts_from_a_names_table(tmp_path, capsys):
-    import json
-
     from scan2sim.cli import main
     labels = np.zeros((20, 20, 40), np.uint8)
     labels[5:15, 5:15, 5:18] = 1

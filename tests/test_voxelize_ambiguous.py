@@ -25,9 +25,9 @@ def _notched_cube():
 
 def _truth(shape):
     z, y, x = np.indices(shape)
-    inside = lambda a: (a >= 1) & (a <= 20)  # noqa: E731
+    in_cube = np.all([(a >= 1) & (a <= 20) for a in (x, y, z)], axis=0)
     in_notch = (x >= 11) & (y >= 11) & (z >= 11)
-    return inside(x) & inside(y) & inside(z) & ~in_notch
+    return in_cube & ~in_notch
 
 
 def test_a_patch_wound_inward_does_not_fill_the_space_it_faces():
