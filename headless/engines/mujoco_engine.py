@@ -525,7 +525,8 @@ class MuJoCoEngine:
         xpos, xquat, xipos = np.empty((n, m.nbody, 3)), np.empty((n, m.nbody, 4)), np.empty((n, m.nbody, 3))
         joints = np.asarray(self._ball_jnt if self._ball_jnt is not None else [], dtype=np.int32)
         axes = np.empty((n, len(joints), 3))
-        native = kinematics_loop()
+        # The C loop pays off over many states; a single observation is cheaper in Python.
+        native = kinematics_loop() if n > 4 else None
         if native is not None:
             fn, kinematics = native
             qpos = np.ascontiguousarray(qpos)
@@ -542,10 +543,10 @@ class MuJoCoEngine:
                 axes[i] = ka[joints]
         body, fly = self._body, self._fly_bodies
         w = m.body_mass[fly]
-        com = np.einsum("b,nbk->nk", w / max(w.sum(), 1e-300), xipos[:, fly])
+        com = (w / max(w.sum(), 1e-300)) @ xipos[:, fly]
         # The ball's three hinges sit in one body on the world: its angular velocity is the
         # sum of their world axes times their rates.
-        spin = np.einsum("njk,nj->nk", axes, qvel[:, m.jnt_dofadr[joints]]) if len(joints) else None
+        spin = (qvel[:, None, m.jnt_dofadr[joints]] @ axes)[:, 0] if len(joints) else None
         return xpos[:, body] / u.length, xquat[:, body], com / u.length, spin
 
     def _contacts(self, sens, geom, nl):
