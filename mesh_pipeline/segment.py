@@ -11,6 +11,8 @@ import numpy as np
 
 from scan2sim.errors import UserError
 
+from .labels import SEP, members
+
 
 @dataclass(frozen=True)
 class Cut:
@@ -95,13 +97,17 @@ def symmetrize(field: np.ndarray, labels: np.ndarray | None, names: dict[int, st
     field[:, valid] = field[:, src[valid]]
     if labels is not None:
         other = "L" if keep == "R" else "R"
-        ids = {v: k for k, v in names.items()}
+        # Entries are matched as sets of parts, so that an overlap id (RFTarsus4+RFTarsus5)
+        # maps to the one listing the mirrored parts, whatever their order.
+        ids = {frozenset(members(v)): k for k, v in names.items()}
         lookup = np.arange(max(names, default=0) + 1, dtype=labels.dtype)
         for k, name in names.items():
-            mapped = mirror_name(name, keep, other)
-            if mapped != name:
+            parts = members(name)
+            mapped = frozenset(mirror_name(p, keep, other) for p in parts)
+            if mapped != frozenset(parts):
                 if mapped not in ids:
-                    raise UserError(f"--symmetrize: part {name!r} has no mirror part {mapped!r} in the names table")
+                    raise UserError(f"--symmetrize: part {name!r} has no mirror part {SEP.join(sorted(mapped))!r} "
+                                    "in the names table; add it, or symmetrize without labels")
                 lookup[k] = ids[mapped]
         labels = labels.copy()
         labels[:, target_side] = 0

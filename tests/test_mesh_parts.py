@@ -143,6 +143,20 @@ def test_symmetrize_mirrors_right_onto_left():
     assert np.array_equal(field > 0, lab > 0)
 
 
+def test_symmetrize_maps_overlap_ids_by_their_parts():
+    labels = np.zeros((10, 21, 10), np.int16)
+    labels[3:7, 8:13, 3:7] = 1
+    labels[4:6, 1:5, 4:6] = 3  # RA
+    labels[4:6, 5:6, 4:6] = 5  # inside both RA and RB
+    labels[4:6, 6:8, 4:6] = 4  # RB
+    names = {1: "Body", 2: "LA", 3: "RA", 4: "RB", 5: "RA+RB", 6: "LB", 7: "LB+LA"}
+    _, lab, _ = symmetrize(mask_field(labels > 0), labels, names, centre=10)
+    assert np.array_equal(lab[:, ::-1] == 7, lab == 5) and (lab == 7).sum() == (labels == 5).sum() > 0
+    assert np.array_equal(lab[:, ::-1] == 6, lab == 4) and np.array_equal(lab[:, ::-1] == 2, lab == 3)
+    with pytest.raises(UserError, match="LA\\+LB"):
+        symmetrize(mask_field(labels > 0), labels, {k: v for k, v in names.items() if k != 7}, centre=10)
+
+
 def test_cut_splits_a_part_by_a_plane():
     labels = np.zeros((10, 10, 30), np.int16)
     labels[2:8, 2:8, 2:28] = 1
