@@ -5,6 +5,7 @@ distributed cluster ('dask://host:port'). `run_all(fn, items)` yields
 from __future__ import annotations
 
 import concurrent.futures as cf
+import importlib
 import multiprocessing
 from typing import Callable, Iterator
 
@@ -12,23 +13,36 @@ from scan2sim.errors import UserError
 
 
 class LocalExecutor:
-    def __init__(self, workers: int | None = None):
+    """Worker processes on this machine. On Linux they are forked from this process once
+    `preload`'s modules are imported here, before any thread starts (the pool launches
+    them at once): a spawned worker re-imports the simulators (about 1.3 s each), which
+    a one-process sweep pays once and a two-process sweep pays on top of its runs."""
+
+    def __init__(self, workers: int | None = None, preload: tuple[str, ...] = ()):
         self.workers = workers or max(1, multiprocessing.cpu_count())
         self.describe = f"local processes ({self.workers})"
+        self._pool = None
+        if self.workers > 1:
+            method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+            if method == "fork":
+                for name in preload:
+                    importlib.import_module(name)
+            self._pool = cf.ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context(method))
+            self._pool.submit(int).result()  # launch the workers now, while this process has one thread
 
     def run_all(self, fn: Callable, items: list) -> Iterator[tuple[int, object]]:
-        if self.workers == 1:
+        if self._pool is None:
             for k, item in enumerate(items):
                 yield k, fn(item)
             return
-        ctx = multiprocessing.get_context("spawn")
-        with cf.ProcessPoolExecutor(self.workers, mp_context=ctx) as pool:
-            futures = {pool.submit(fn, item): k for k, item in enumerate(items)}
-            for f in cf.as_completed(futures):
-                yield futures[f], f.result()
+        futures = {self._pool.submit(fn, item): k for k, item in enumerate(items)}
+        for f in cf.as_completed(futures):
+            yield futures[f], f.result()
 
     def close(self):
-        pass
+        if self._pool is not None:
+            self._pool.shutdown(cancel_futures=True)
+            self._pool = None
 
 
 class DaskExecutor:
@@ -55,9 +69,9 @@ class DaskExecutor:
         self.client.close()
 
 
-def make_executor(spec: str | None, workers: int | None = None):
+def make_executor(spec: str | None, workers: int | None = None, preload: tuple[str, ...] = ()):
     if not spec or spec == "local":
-        return LocalExecutor(workers)
+        return LocalExecutor(workers, preload)
     if spec.startswith("dask://"):
         return DaskExecutor("tcp://" + spec[len("dask://"):])
     if spec.startswith("tcp://"):

@@ -21,6 +21,11 @@ from .config import run_config, set_dotted
 from .executors import make_executor
 
 
+PRELOAD = ("scan2sim.headless.runner", "scan2sim.headless.engines.mujoco_engine",
+           "scan2sim.headless.engines.pybullet_engine")
+"""What forked local workers inherit instead of importing each."""
+
+
 def load_sweep(path: str | Path) -> dict:
     path = Path(path)
     if not path.exists():
@@ -95,7 +100,7 @@ def sweep(spec: dict, out_dir: str | Path, executor: str | None = None, workers:
         else:
             jobs.append((k, job))
     out.mkdir(parents=True, exist_ok=True)
-    ex = make_executor(executor, workers)
+    ex = make_executor(executor, workers, preload=PRELOAD)
     try:
         with tqdm(total=len(sets), initial=len(rows), unit="run", disable=not progress) as bar:
             for i, row in ex.run_all(run_one, [j for _, j in jobs]):
