@@ -589,7 +589,7 @@ class MuJoCoEngine:
     def decode(self, raw) -> Steps:
         """MuJoCo's arrays over steps -> SI observations (vectorised over the steps, but for
         the kinematics, which MuJoCo computes per state)."""
-        m, u = self.m, self.u
+        m = self.m
         nl = len(self.link_names)
         q = raw["qpos"][:, self._qadr] / self._pos_scale
         qd = raw["qvel"][:, self._vadr] / self._pos_scale

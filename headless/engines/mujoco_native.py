@@ -1,6 +1,7 @@
-"""The C loops (mujoco_loop.c: the planned step loop, the log's kinematics), built on first use with the system C compiler against
-the headers of the installed MuJoCo, and cached per MuJoCo version and source. Without
-a compiler (or with SCAN2SIM_NATIVE=0) the engine runs the same loop in Python.
+"""The C loops (mujoco_loop.c: the planned step loop, the log's kinematics), built on
+first use with the system C compiler against the headers of the installed MuJoCo, and
+cached per MuJoCo version and source. Without a compiler (or with SCAN2SIM_NATIVE=0)
+the engine runs the same loops in Python.
 
     python -m scan2sim.headless.engines.mujoco_native    # build now, print where
 """
@@ -67,11 +68,11 @@ def _functions():
             lib = ctypes.CDLL(str(build()))
             # The MuJoCo that Python loaded (same file: dlopen returns the loaded copy).
             mj = ctypes.CDLL(str(next(_mujoco_dir().glob("libmujoco.so*"))))
-            P, I, D = ctypes.c_void_p, ctypes.c_int, ctypes.c_double
+            P, N, D = ctypes.c_void_p, ctypes.c_int, ctypes.c_double
             plan, kin = lib.scan2sim_plan, lib.scan2sim_kinematics
-            plan.argtypes = [P, P, P, I, I, I, I, P, P, I, I, P, D, D, P, P, P, P, P, P, P]
-            plan.restype = I
-            kin.argtypes = [P, P, P, I, P, P, P, P, P, I, P]
+            plan.argtypes = [P, P, P, N, N, N, N, P, P, N, N, P, D, D, P, P, P, P, P, P, P]
+            plan.restype = N
+            kin.argtypes = [P, P, P, N, P, P, P, P, P, N, P]
             kin.restype = None
             fns = {"plan": (plan, _address(mj.mj_step)), "kinematics": (kin, _address(mj.mj_kinematics))}
         except (OSError, subprocess.CalledProcessError, StopIteration, AttributeError):
