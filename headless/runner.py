@@ -34,7 +34,7 @@ class RunConfig:
     physics: Physics = field(default_factory=Physics)
     duration: float | None = None
     flush_interval: float = 0.25
-    """Sim seconds between flushes to disk (each flush costs about a millisecond)."""
+    """Sim seconds between flushes to disk (a flush of NeuroMechFly costs about 5 ms, in the log process)."""
     untether: bool = False
     allow_outside_paths: bool = False
     progress: bool = True
