@@ -117,8 +117,8 @@ def _first_problem(steps: Steps, scale: float, origin: np.ndarray) -> tuple[int,
 def _block_length(block: int, left: int) -> int:
     """Steps in the next block: `block`, except near the end, where blocks halve down to
     TAIL steps, so that the log process writes each block while the next, half as long,
-    runs, and the run waits only for the last, short one (a flush costs about 5 ms plus
-    30-40 µs a step on NeuroMechFly in MuJoCo; a step costs 170 µs)."""
+    runs, and the run waits only for the last, short one (for NeuroMechFly in MuJoCo the
+    log process spends about 5 ms a flush plus 25-45 µs a step; a step costs 150-165 µs)."""
     return min(block, left if left <= TAIL else -(-left // 2))
 
 
@@ -131,7 +131,8 @@ def _diverged(t: float, problem: str) -> str:
 
 
 def _physics_record(physics: Physics, engine) -> dict:
-    """The physics settings as run, with what the engine had to change (PyBullet's damping caps)."""
+    """The physics settings as run, with what the engine had to change (PyBullet's damping
+    caps) and which MuJoCo step loop ran."""
     out = physics.to_dict()
     capped = getattr(engine, "damping_capped", None)
     if capped:

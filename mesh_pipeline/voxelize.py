@@ -80,6 +80,10 @@ def _edges_report(mesh: trimesh.Trimesh) -> tuple[bool, int, int]:
     return closed, int((counts == 1).sum()), int((counts > 2).sum())
 
 
+ACROSS = ((1, 2), (2, 0), (0, 1))
+"""For columns along axis x, y, z: the two axes across them (p, q)."""
+
+
 def _owns(e0: np.ndarray, e1: np.ndarray, w: np.ndarray) -> np.ndarray:
     """Top-left rule for a point exactly on an edge (w == 0) of a counter-clockwise
     triangle, so two triangles sharing that edge count the column once, not twice."""
@@ -90,7 +94,7 @@ def _owns(e0: np.ndarray, e1: np.ndarray, w: np.ndarray) -> np.ndarray:
 def _column_crossings(tri: np.ndarray, axis: int, shape_pqd: tuple[int, int, int]):
     """Yield (ip, iq, first voxel after the crossing, +1 enter / -1 leave, triangle) for
     all voxel-centre columns along `axis` crossing the triangles `tri` (grid units, x y z)."""
-    p_ax, q_ax = [(1, 2), (2, 0), (0, 1)][axis]
+    p_ax, q_ax = ACROSS[axis]
     A, B, C = tri[:, 0], tri[:, 1], tri[:, 2]
     P = tri[:, :, [p_ax, q_ax]]
     area = ((P[:, 1, 0] - P[:, 0, 0]) * (P[:, 2, 1] - P[:, 0, 1])
@@ -177,10 +181,11 @@ def _orient_patches(patch: np.ndarray, crossings, shape_xyz) -> np.ndarray:
     keys, signs = [], []
     offset = 0
     for axis, (ip, iq, _k, s, f) in enumerate(crossings):
-        n_q = shape_xyz[[(1, 2), (2, 0), (0, 1)][axis][1]]
+        p_ax, q_ax = ACROSS[axis]
+        n_q = shape_xyz[q_ax]
         keys.append(np.stack([patch[f], offset + ip.astype(np.int64) * n_q + iq], 1))
         signs.append(s.astype(np.int64))
-        offset += shape_xyz[[(1, 2), (2, 0), (0, 1)][axis][0]] * n_q
+        offset += shape_xyz[p_ax] * n_q
     turn = np.zeros(int(patch.max(initial=-1)) + 1, bool)
     keys, signs = np.concatenate(keys), np.concatenate(signs)
     _, column = np.unique(keys[:, 1], return_inverse=True)
@@ -207,7 +212,7 @@ def _axis_votes(crossings, turned: np.ndarray, shape_xyz: tuple[int, int, int], 
     round. A column that crosses nothing is not counted valid: in an open seam (mirrored
     halves that do not quite meet) it would outvote the one axis that runs across the
     seam through the body."""
-    p_ax, q_ax = [(1, 2), (2, 0), (0, 1)][axis]
+    p_ax, q_ax = ACROSS[axis]
     n_p, n_q, n_d = shape_xyz[p_ax], shape_xyz[q_ax], shape_xyz[axis]
     ip, iq, k, s, f = crossings
     counts = np.zeros((n_p, n_q, n_d + 1), np.int16)
@@ -256,8 +261,7 @@ def inside_voxels(mesh: trimesh.Trimesh, name: str, origin, h: float, shape_zyx,
     faces = np.asarray(mesh.faces)
     tri = g[faces]
     shape_xyz = tuple(int(v) for v in shape_zyx[::-1])
-    crossings = [_crossings(tri, axis, tuple(shape_xyz[a] for a in ((1, 2, 0), (2, 0, 1), (0, 1, 2))[axis]))
-                 for axis in range(3)]
+    crossings = [_crossings(tri, axis, tuple(shape_xyz[a] for a in (*ACROSS[axis], axis))) for axis in range(3)]
     turned = _orient_patches(_patches(g, faces), crossings, shape_xyz)
     votes = np.zeros(shape_xyz, np.uint8)
     valid = np.zeros(shape_xyz, np.uint8)

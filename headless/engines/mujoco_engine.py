@@ -161,9 +161,10 @@ class MuJoCoEngine:
         self.contact_overflow = 0
         """Steps with more contacts than CONTACT_SLOTS (the extra ones are left out)."""
         self._geom_row = self._row[m.geom_bodyid]
-        roots = [b for b in range(1, m.nbody) if m.body_parentid[b] == 0 and b in set(self._fly_bodies.tolist())]
+        fly = set(self._fly_bodies.tolist())
+        roots = {b for b in range(1, m.nbody) if m.body_parentid[b] == 0 and b in fly}
         free = [j for j in range(m.njnt) if m.jnt_type[j] == int(mujoco.mjtJoint.mjJNT_FREE)
-                and m.jnt_bodyid[j] in set(roots)]
+                and m.jnt_bodyid[j] in roots]
         self._free_qadr = np.array([m.jnt_qposadr[j] for j in free], dtype=int)
         self._kin = None
 
