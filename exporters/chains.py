@@ -65,6 +65,19 @@ def _dummy_inertial(child: Link) -> Inertial:
     return Inertial(m, (0.0, 0.0, 0.0), (i, i, i, 0.0, 0.0, 0.0))
 
 
+def _with_axis(d: Dof, axis) -> Dof:
+    """A copy of `d` about `axis` (what dataclasses.replace gives, without its
+    per-field work: a big model folds a hundred thousand of these)."""
+    out = object.__new__(Dof)
+    out.__dict__.update(d.__dict__)
+    out.axis = axis
+    return out
+
+
+def _marked(lk: FlatLink, dummy: bool) -> FlatLink:
+    return FlatLink(lk.name, lk.pose, lk.inertial, lk.visuals, lk.collisions, dummy)
+
+
 def expand(links: list[Link], joints: list[Joint]) -> tuple[list[FlatLink], list[FlatJoint]]:
     """Flatten multi-DoF joints into chains; names of dummies avoid every link name."""
     by_name = {lk.name: lk for lk in links}
@@ -141,7 +154,7 @@ def fold(flat_links: list[FlatLink], flat_joints: list[FlatJoint], groups: dict[
                                  + (o[0] * u[1] - o[1] * u[0]) ** 2) / n if n > 0 else math.nan
                 if miss > tolerance * scale:
                     return False, [], f"joint {cj.name!r} misses it by {miss:.3g}"
-            dofs.append(replace(cj.dof, axis=rotate(back, u)))
+            dofs.append(_with_axis(cj.dof, rotate(back, u)))
         return True, dofs, ""
 
     def name_for(dofs: list[Dof], default: str) -> str:
@@ -205,7 +218,8 @@ def _at_parents_centre(chain, links, by_child, frame) -> bool:
 
 def length_scale(flat_links: list[FlatLink]) -> float:
     """The largest distance of a link origin from the model origin (never zero)."""
-    return max([math.sqrt(sum(v * v for v in lk.pose.xyz)) for lk in flat_links] + [1e-300])
+    squares = [x * x + y * y + z * z for x, y, z in [lk.pose.xyz for lk in flat_links]]
+    return max(math.sqrt(max(squares, default=0.0)), 1e-300)
 
 
 def merge_massless_fixed(flat_links: list[FlatLink], flat_joints: list[FlatJoint]) -> dict[str, str]:
@@ -265,13 +279,20 @@ def mark_dummies(flat_links: list[FlatLink], flat_joints: list[FlatJoint], names
         for lk in flat_links:
             lk.dummy = lk.name in names
         return
+    # Only massless, shapeless links can be dummies; their joints are gathered alone.
+    candidates = {lk.name for lk in flat_links if (lk.inertial is None or lk.inertial.mass <= 0)
+                  and not lk.visuals and not lk.collisions}
     incoming: dict[str, list[FlatJoint]] = {}
     outgoing: dict[str, list[FlatJoint]] = {}
-    for j in flat_joints:
-        incoming.setdefault(j.child, []).append(j)
-        outgoing.setdefault(j.parent, []).append(j)
+    if candidates:
+        for j in flat_joints:
+            if j.child in candidates:
+                incoming.setdefault(j.child, []).append(j)
+            if j.parent in candidates:
+                outgoing.setdefault(j.parent, []).append(j)
     for lk in flat_links:
-        lk.dummy = looks_like_dummy(lk, incoming.get(lk.name, []), outgoing.get(lk.name, []))
+        lk.dummy = lk.name in candidates and looks_like_dummy(lk, incoming.get(lk.name, []),
+                                                              outgoing.get(lk.name, []))
     _unmark_unfoldable(flat_links, flat_joints)
 
 
@@ -296,7 +317,7 @@ def _unmark_unfoldable(flat_links: list[FlatLink], flat_joints: list[FlatJoint])
         own = {c.child for c in chain[:-1]}
         host = by_child.get(chain[0].parent)
         joints = chain + ([host] if host is not None else [])
-        alone = [replace(links[c.child], dummy=c.child in own) for c in joints if c.child in links]
+        alone = [_marked(links[c.child], c.child in own) for c in joints if c.child in links]
         try:
             fold(alone, joints, scale=scale)
         except ModelError:

@@ -41,15 +41,18 @@ def inertial_problems(where: str, inertial, eig: list[float] | None = None) -> l
 def principal_moments(inertials) -> list[list[float] | None]:
     """Eigenvalues of every finite inertia tensor in one batched call (one call per
     link costs more than the decomposition)."""
-    finite = [i is not None and all(math.isfinite(v) for v in i.inertia) for i in inertials]
-    rows = [i.inertia for i, ok in zip(inertials, finite) if ok]
-    if not rows:
-        return [None] * len(inertials)
-    ixx, iyy, izz, ixy, ixz, iyz = np.asarray(rows, dtype=float).T
+    if not inertials:
+        return []
+    rows = np.array([_NO_INERTIA if i is None else i.inertia for i in inertials], dtype=float)
+    finite = np.isfinite(rows).all(axis=1)
+    ixx, iyy, izz, ixy, ixz, iyz = rows[finite].T
     tensors = np.stack([np.stack([ixx, ixy, ixz], -1), np.stack([ixy, iyy, iyz], -1),
                         np.stack([ixz, iyz, izz], -1)], -2)
     eigs = iter(np.linalg.eigvalsh(tensors).tolist())
-    return [next(eigs) if ok else None for ok in finite]
+    return [next(eigs) if ok else None for ok in finite.tolist()]
+
+
+_NO_INERTIA = (math.nan,) * 6
 
 
 def _sound_inertials(inertials, moments) -> list[bool]:
@@ -106,27 +109,28 @@ def units_hint(model: Model, read_in: str) -> str | None:
     return f"{said}; check the units the file is written in"
 
 
-def _geometry_problems(where: str, g, check_files: bool) -> list[Problem]:
+def _geometry_problems(g, check_files: bool) -> list[Problem]:
+    """Problems of one geometry, each with its field ('.radius') for the caller to place."""
     out = []
     if isinstance(g, Mesh):
         if not all(math.isfinite(s) and s != 0 for s in g.scale):
-            out.append((f"{where}.scale", f"must be finite and non-zero (is {list(g.scale)})"))
+            out.append((".scale", f"must be finite and non-zero (is {list(g.scale)})"))
         if check_files and not Path(g.path).is_file():
             try:
                 check_input(g.path, "mesh file", "mesh")
             except UserError as e:
-                out.append((f"{where}.path", str(e)))
+                out.append((".path", str(e)))
     elif isinstance(g, Box):
         if not all(s > 0 for s in g.size):
-            out.append((f"{where}.size", f"must be > 0 (is {list(g.size)})"))
+            out.append((".size", f"must be > 0 (is {list(g.size)})"))
     elif isinstance(g, Sphere):
         if not g.radius > 0:
-            out.append((f"{where}.radius", f"must be > 0 (is {g.radius})"))
+            out.append((".radius", f"must be > 0 (is {g.radius})"))
     elif isinstance(g, (Cylinder, Capsule)):
         if not g.radius > 0:
-            out.append((f"{where}.radius", f"must be > 0 (is {g.radius})"))
+            out.append((".radius", f"must be > 0 (is {g.radius})"))
         if not g.length >= 0:
-            out.append((f"{where}.length", f"must be >= 0 (is {g.length})"))
+            out.append((".length", f"must be >= 0 (is {g.length})"))
     return out
 
 
@@ -186,6 +190,51 @@ def _unique(kind: str, items, where: str) -> list[Problem]:
     return out
 
 
+def _plainly_sound(d) -> bool:
+    """What _dof_problems would pass (its name aside), decided without building a message."""
+    if len(d.axis) != 3:
+        return False
+    ax, ay, az = d.axis
+    n = ax * ax + ay * ay + az * az
+    lower, upper = d.lower, d.upper
+    return (d.type in ("hinge", "slide") and 1e-24 < n < math.inf
+            and ((lower is None and upper is None)
+                 or (lower is not None and upper is not None and -math.inf < lower <= upper < math.inf))
+            and (d.effort is None or d.effort >= 0) and (d.velocity is None or d.velocity >= 0)
+            and 0 <= d.damping < math.inf and 0 <= d.stiffness < math.inf
+            and 0 <= d.armature < math.inf and 0 <= d.friction < math.inf)
+
+
+def _dof_problems(where: str, d, seen: set[str]) -> list[Problem]:
+    out = []
+    if not d.name:
+        out.append((f"{where}.name", "DoF name must not be empty"))
+    elif d.name in seen:
+        out.append((f"{where}.name", f"DoF name {d.name!r} is used twice"))
+    if d.type not in ("hinge", "slide"):
+        out.append((f"{where}.type", f"must be 'hinge' or 'slide' (is {d.type!r})"))
+    n = math.sqrt(sum(a * a for a in d.axis)) if all(math.isfinite(a) for a in d.axis) else float("nan")
+    if not (n > 1e-12):
+        out.append((f"{where}.axis", f"must be a non-zero finite vector (is {list(d.axis)})"))
+    if (d.lower is None) != (d.upper is None):
+        out.append((where, "give both limits or neither"))
+    elif d.limited:
+        if not (math.isfinite(d.lower) and math.isfinite(d.upper)):
+            out.append((where, "limits must be finite (leave both out for an unlimited DoF)"))
+        elif d.lower > d.upper:
+            out.append((f"{where}.lower", f"lower limit {d.lower} is above upper limit {d.upper} "
+                                          f"for DoF {d.name!r}; swap them"))
+    for attr in ("effort", "velocity"):
+        v = getattr(d, attr)
+        if v is not None and not v >= 0:
+            out.append((f"{where}.{attr}", f"must be >= 0 (is {v})"))
+    for attr in ("damping", "stiffness", "armature", "friction"):
+        v = getattr(d, attr)
+        if not (math.isfinite(v) and v >= 0):
+            out.append((f"{where}.{attr}", f"must be >= 0 (is {v})"))
+    return out
+
+
 @collector_paused()
 def model_problems(model: Model, check_files: bool = True) -> list[Problem]:
     out: list[Problem] = []
@@ -196,47 +245,25 @@ def model_problems(model: Model, check_files: bool = True) -> list[Problem]:
     seen_dof: set[str] = set()
     for i, j in enumerate(model.joints):
         for k, d in enumerate(j.dofs):
-            where = f"joints[{i}].dofs[{k}]"
-            if not d.name:
-                out.append((f"{where}.name", "DoF name must not be empty"))
-            elif d.name in seen_dof:
-                out.append((f"{where}.name", f"DoF name {d.name!r} is used twice"))
+            if d.name and d.name not in seen_dof and _plainly_sound(d):
+                seen_dof.add(d.name)
+                continue
+            out += _dof_problems(f"joints[{i}].dofs[{k}]", d, seen_dof)
             seen_dof.add(d.name)
-            if d.type not in ("hinge", "slide"):
-                out.append((f"{where}.type", f"must be 'hinge' or 'slide' (is {d.type!r})"))
-            n = math.sqrt(sum(a * a for a in d.axis)) if all(math.isfinite(a) for a in d.axis) else float("nan")
-            if not (n > 1e-12):
-                out.append((f"{where}.axis", f"must be a non-zero finite vector (is {list(d.axis)})"))
-            if (d.lower is None) != (d.upper is None):
-                out.append((where, "give both limits or neither"))
-            elif d.limited:
-                if not (math.isfinite(d.lower) and math.isfinite(d.upper)):
-                    out.append((where, "limits must be finite (leave both out for an unlimited DoF)"))
-                elif d.lower > d.upper:
-                    out.append((f"{where}.lower", f"lower limit {d.lower} is above upper limit {d.upper} "
-                                                  f"for DoF {d.name!r}; swap them"))
-            for attr in ("effort", "velocity"):
-                v = getattr(d, attr)
-                if v is not None and not v >= 0:
-                    out.append((f"{where}.{attr}", f"must be >= 0 (is {v})"))
-            for attr in ("damping", "stiffness", "armature", "friction"):
-                v = getattr(d, attr)
-                if not (math.isfinite(v) and v >= 0):
-                    out.append((f"{where}.{attr}", f"must be >= 0 (is {v})"))
     inertials = [lk.inertial for lk in model.links]
     moments = principal_moments(inertials)
     sound = _sound_inertials(inertials, moments)
     for i, lk in enumerate(model.links):
-        where = f"links[{i}]"
         if lk.inertial is None:
-            out.append((f"{where}.inertial", f"link {lk.name!r} has no inertial; give it a mass and inertia"))
+            out.append((f"links[{i}].inertial", f"link {lk.name!r} has no inertial; give it a mass and inertia"))
         elif not sound[i]:
-            out += inertial_problems(f"{where}.inertial", lk.inertial, moments[i])
+            out += inertial_problems(f"links[{i}].inertial", lk.inertial, moments[i])
         for kind, items in (("visuals", lk.visuals), ("collisions", lk.collisions)):
             for k, g in enumerate(items):
-                out += _geometry_problems(f"{where}.{kind}[{k}].geometry", g.geometry, check_files)
+                out += [(f"links[{i}].{kind}[{k}].geometry{field}", message)
+                        for field, message in _geometry_problems(g.geometry, check_files)]
             if len(items) > 1 or (items and not items[0].name):
-                out += _unique(kind[:-1], [g.name for g in items], f"{where}.{kind}")
+                out += _unique(kind[:-1], [g.name for g in items], f"links[{i}].{kind}")
     out += _tree_problems(model)
     link_names = {lk.name for lk in model.links}
     for i, m in enumerate(model.muscles):

@@ -29,6 +29,9 @@ SDF_VERSION = "1.8"
 UNLIMITED = 1e16
 """SDFormat's default joint limit: at or beyond it a DoF is unlimited."""
 _EXTRA_DOF_FIELDS = ("armature",)
+_INERTIA = (("ixx", 1.0), ("iyy", 1.0), ("izz", 1.0), ("ixy", 0.0), ("ixz", 0.0), ("iyz", 0.0))
+_LIMIT = (("lower", -UNLIMITED), ("upper", UNLIMITED), ("effort", -1.0), ("velocity", -1.0))
+_DYNAMICS = (("damping", 0.0), ("spring_stiffness", 0.0), ("spring_reference", 0.0), ("friction", 0.0))
 
 
 def _pose_text(p: Pose) -> str:
@@ -156,12 +159,9 @@ def write_sdf(model: Model, path: str | Path, units: Units = SI, flavor: str = "
 def _kids(el) -> dict:
     """The first child of each tag (what `el.find(tag)` gives), in one pass: lxml's
     find costs as much as listing every child, and a link has dozens of lookups."""
-    out: dict = {}
-    if el is not None:
-        for c in el:
-            if c.tag not in out:
-                out[c.tag] = c
-    return out
+    if el is None:
+        return {}
+    return {c.tag: c for c in el[::-1]}  # backwards, so that the first of a tag wins
 
 
 def _text(el) -> str:
@@ -213,6 +213,15 @@ class _Reader(FileReader):
         """Pose element `p` (None: identity) and the frame it is relative to ('' = default)."""
         if p is None:
             return IDENTITY, ""
+        attrib = p.attrib
+        if not attrib or (len(attrib) == 1 and "relative_to" in attrib):  # most poses: six finite numbers
+            try:
+                x, y, z, r, q, w = map(float, p.text.split())
+                s = x + y + z + r + q + w
+                if s - s == 0.0:
+                    return Pose.from_rpy((x, y, z), (r, q, w)), attrib.get("relative_to", "")
+            except (AttributeError, ValueError):
+                pass  # the general path below says what is wrong
         fmt = p.get("rotation_format", "euler_rpy")
         vals = self.floats(p, 7 if fmt == "quat_xyzw" else 6, f"{where}/pose")
         if fmt == "quat_xyzw":
@@ -252,6 +261,20 @@ class _Reader(FileReader):
             self._meshes[uri] = resolve_mesh_uri(uri, self.file_dir, self.allow_outside, where, self.model_dir)
         return self._meshes[uri]
 
+    def values(self, el, spec: tuple[tuple[str, float], ...], where: str) -> tuple[float, ...]:
+        """The numbers in the children of `el` named in `spec` (tag, default), as
+        `value` reads each, in one pass over the children."""
+        texts = {c.tag: c.text for c in el[::-1]} if el is not None else {}
+        try:
+            vals = tuple([float(texts[tag]) if tag in texts else default for tag, default in spec])
+            total = sum(vals)
+            if total - total == 0.0:  # all finite
+                return vals
+        except (TypeError, ValueError):
+            pass  # an empty or bad number: value says which, or gives the default
+        kids = _kids(el)
+        return tuple([self.value(kids, tag, default, where) for tag, default in spec])
+
     def inertial(self, el, where: str) -> Inertial | None:
         if el is None:
             return None
@@ -260,11 +283,8 @@ class _Reader(FileReader):
         if rel:
             self.fail(f"{where}/inertial/pose", "relative_to is not supported on inertials")
         mass = self.value(k, "mass", 1.0, f"{where}/inertial")
-        t = _kids(k.get("inertia"))
-        w = f"{where}/inertial/inertia"
-        vals = tuple(self.value(t, name, 1.0 if name in ("ixx", "iyy", "izz") else 0.0, w)
-                     for name in ("ixx", "iyy", "izz", "ixy", "ixz", "iyz"))
-        if pose.quat == (1.0, 0.0, 0.0, 0.0) and all(abs(v) < 1e300 for v in vals):
+        vals = self.values(k.get("inertia"), _INERTIA, f"{where}/inertial/inertia")
+        if pose.quat == (1.0, 0.0, 0.0, 0.0) and max(map(abs, vals)) < 1e300:
             return Inertial(mass, pose.xyz, vals)  # what the rotation below gives for no rotation
         # The tensor is about the inertial frame's axes: rotate it into the link's.
         r = pose.rotation
@@ -423,9 +443,10 @@ def _read_joint(el, kids: dict, reader: _Reader, link_poses: dict[str, Pose], wo
     child = _text(kids.get("child"))
     if parent in world_links:
         parent = WORLD
-    for role, link in (("parent", parent), ("child", child)):
-        if link != WORLD and link not in link_poses:
-            reader.fail(f"{where}/{role}", f"names link {link!r}, which does not exist in this model")
+    if (parent != WORLD and parent not in link_poses) or (child != WORLD and child not in link_poses):
+        for role, link in (("parent", parent), ("child", child)):
+            if link != WORLD and link not in link_poses:
+                reader.fail(f"{where}/{role}", f"names link {link!r}, which does not exist in this model")
     pose, rel = reader.pose(kids.get("pose"), where)
     if rel not in ("", child):
         if rel in link_poses:
@@ -451,22 +472,13 @@ def _read_joint(el, kids: dict, reader: _Reader, link_poses: dict[str, Pose], wo
         if expressed not in link_poses:
             reader.fail(f"{where}/axis/xyz", f"expressed_in names {expressed!r}, which is not a link of this model")
         axis = (link_poses[child] @ pose).rotation.T @ link_poses[expressed].rotation @ np.array(axis)
-    lim = _kids(ak.get("limit"))
-    w = f"{where}/axis/limit"
-    lower = reader.value(lim, "lower", -UNLIMITED, w)
-    upper = reader.value(lim, "upper", UNLIMITED, w)
-    effort = reader.value(lim, "effort", -1.0, w)
-    velocity = reader.value(lim, "velocity", -1.0, w)
+    lower, upper, effort, velocity = reader.values(ak.get("limit"), _LIMIT, f"{where}/axis/limit")
     limited = kind != "continuous" and abs(lower) < UNLIMITED and abs(upper) < UNLIMITED
-    dyn = _kids(ak.get("dynamics"))
-    w = f"{where}/axis/dynamics"
-    dof = Dof(name, dof_type, tuple(float(a) for a in axis),
+    damping, stiffness, reference, friction = reader.values(ak.get("dynamics"), _DYNAMICS, f"{where}/axis/dynamics")
+    dof = Dof(name, dof_type, (float(axis[0]), float(axis[1]), float(axis[2])),
               lower if limited else None, upper if limited else None,
-              None if effort is None or effort < 0 else effort, None if velocity is None or velocity < 0 else velocity,
-              damping=reader.value(dyn, "damping", 0.0, w),
-              stiffness=reader.value(dyn, "spring_stiffness", 0.0, w),
-              spring_reference=reader.value(dyn, "spring_reference", 0.0, w),
-              friction=reader.value(dyn, "friction", 0.0, w))
+              None if effort < 0 else effort, None if velocity < 0 else velocity,
+              damping=damping, stiffness=stiffness, spring_reference=reference, friction=friction)
     return FlatJoint(name, parent, child, pose, dof)
 
 

@@ -77,6 +77,8 @@ def _quat_rotation(q) -> tuple[tuple[float, float, float], ...]:
 
 def rotate(q, v) -> tuple[float, float, float]:
     """Vector `v` turned by the unit quaternion `q`."""
+    if q == (1.0, 0.0, 0.0, 0.0):  # most frames in a file are not turned
+        return (v[0] + 0.0, v[1] + 0.0, v[2] + 0.0)
     r = _quat_rotation(q)
     return (r[0][0] * v[0] + r[0][1] * v[1] + r[0][2] * v[2],
             r[1][0] * v[0] + r[1][1] * v[1] + r[1][2] * v[2],
@@ -103,6 +105,15 @@ def _matrix_rpy(m) -> tuple[float, float, float]:
 
 
 _IDENTITY_QUAT = (1.0, 0.0, 0.0, 0.0)
+
+
+def _made(xyz: tuple[float, float, float], quat: tuple[float, float, float, float]) -> "Pose":
+    """A Pose from floats already checked and a quaternion already unit with w >= 0
+    (another pose's, or its conjugate), without normalising again."""
+    pose = object.__new__(Pose)
+    object.__setattr__(pose, "xyz", xyz)
+    object.__setattr__(pose, "quat", quat)
+    return pose
 
 
 @dataclass(frozen=True)
@@ -132,12 +143,9 @@ class Pose:
     @classmethod
     def from_rpy(cls, xyz=(0.0, 0.0, 0.0), rpy=(0.0, 0.0, 0.0)) -> "Pose":
         r, p, y = rpy
-        if r == 0.0 and p == 0.0 and y == 0.0:  # most poses in a file: no need to normalise
-            pose = object.__new__(cls)
+        if r == 0.0 and p == 0.0 and y == 0.0 and cls is Pose:  # most poses in a file: no need to normalise
             a, b, c = xyz
-            object.__setattr__(pose, "xyz", (float(a), float(b), float(c)))
-            object.__setattr__(pose, "quat", _IDENTITY_QUAT)
-            return pose
+            return _made((float(a), float(b), float(c)), _IDENTITY_QUAT)
         return cls(tuple(xyz), _rpy_quat(float(r), float(p), float(y)))
 
     @classmethod
@@ -167,9 +175,9 @@ class Pose:
         t = rotate(a, other.xyz)
         xyz = (self.xyz[0] + t[0], self.xyz[1] + t[1], self.xyz[2] + t[2])
         if b == _IDENTITY_QUAT:
-            return Pose(xyz, a)
+            return _made(xyz, a)
         if a == _IDENTITY_QUAT:
-            return Pose(xyz, b)
+            return _made(xyz, b)
         return Pose(xyz, (a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
                           a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
                           a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
@@ -179,7 +187,7 @@ class Pose:
         w, x, y, z = self.quat
         conj = (w, -x, -y, -z)
         t = rotate(conj, self.xyz)
-        return Pose((-t[0], -t[1], -t[2]), conj)
+        return _made((-t[0], -t[1], -t[2]), conj)
 
     def transform_point(self, p) -> np.ndarray:
         v = rotate(self.quat, tuple(float(c) for c in p))

@@ -36,9 +36,9 @@ EXTRAS = {"sample": "mesh", "mesh": "mesh", "build": "mesh", "simulate": "sim", 
 
 
 # Imported before a verb runs, with Ctrl-C held (processes.interrupts_deferred): their
-# import-time guards would otherwise swallow it.
-HEAVY = {verb: ("trimesh", "scipy.ndimage") for verb in ("sample", "mesh", "build", "convert", "validate",
-                                                          "simulate", "sweep", "demo")}
+# import-time guards would otherwise swallow it. convert and validate never mesh, so
+# they skip trimesh's import (a second or more).
+HEAVY = {verb: ("trimesh", "scipy.ndimage") for verb in ("sample", "mesh", "build", "simulate", "sweep", "demo")}
 HEAVY["mesh"] += ("skimage.measure", "fill_voids", "cc3d", "pymeshfix", "fast_simplification")
 
 

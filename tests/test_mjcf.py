@@ -71,6 +71,12 @@ def _mujoco_poses(mj, qpos) -> dict[str, Pose]:
     return {mj.body(i).name: Pose(tuple(data.xpos[i]), tuple(data.xquat[i])) for i in range(1, mj.nbody)}
 
 
+def _scale(m) -> float:
+    """The length rounding errors of world poses scale with: the body's extent, or a
+    joint frame's offset where that is larger (links all at one point, joints apart)."""
+    return max([m.extent()] + [float(np.linalg.norm(j.pose.xyz)) for j in m.joints])
+
+
 def _assert_poses_close(expected: dict[str, Pose], actual: dict[str, Pose], length: float, tol: float = 1e-9):
     assert sorted(expected) == sorted(actual)
     for name, p in expected.items():
@@ -141,7 +147,7 @@ def test_joint_motion_matches_the_model(insect, tmp_path):
     rng = np.random.default_rng(1)
     q = {d.name: float(rng.uniform(-0.5, 0.5)) for d in insect.dofs}
     m = to_units(insect, MM_G)
-    _assert_poses_close(_world_poses(m, q), _mujoco_poses(mj, _qpos(mj, q)), m.extent())
+    _assert_poses_close(_world_poses(m, q), _mujoco_poses(mj, _qpos(mj, q)), _scale(m))
 
 
 @pytest.mark.parametrize("units", [MM_G, SI], ids=["mm-g", "si"])
@@ -193,7 +199,7 @@ def test_tethered_rotated_frames_primitives_locked_dofs_and_name_clashes(tmp_pat
     path = write_mjcf(model, tmp_path / "odd.xml")
     mj = _check_compiled(path, model, SI)
     q = {"tx": 0.1, "tz": -0.05, "yaw": 0.3, "sh1": 0.4, "sh2": -0.7, "ext": 0.03}
-    _assert_poses_close(_world_poses(model, q), _mujoco_poses(mj, _qpos(mj, q)), model.extent())
+    _assert_poses_close(_world_poses(model, q), _mujoco_poses(mj, _qpos(mj, q)), _scale(model))
     assert mj.njnt == 6 and mj.jnt_range[mj.joint("sh1").id].tolist() == [-1.0, 1.0]
     assert mj.jnt_actfrcrange[mj.joint("sh1").id].tolist() == [-3.0, 3.0]
     assert mj.dof_frictionloss[mj.joint("sh1").dofadr[0]] == 0.02
@@ -232,7 +238,7 @@ def test_random_models_round_trip_and_compile(model, tmp_path):
     for k, d in enumerate(m.dofs):
         v = 0.1 * (k + 1) * (1.0 if d.type == "hinge" else 0.01)
         q[d.name] = float(np.clip(v, d.lower, d.upper)) if d.limited else v
-    _assert_poses_close(_world_poses(m, q), _mujoco_poses(mj, _qpos(mj, q)), m.extent(), 1e-8)
+    _assert_poses_close(_world_poses(m, q), _mujoco_poses(mj, _qpos(mj, q)), _scale(m), 1e-8)
 
 
 def test_muscles_give_mujoco_the_model_fibre_and_tendon_lengths(insect, tmp_path):
