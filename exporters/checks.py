@@ -16,6 +16,12 @@ from .model import WORLD, Box, Capsule, Cylinder, Mesh, Model, ModelError, Spher
 
 Problem = tuple[str, str]
 
+DEFINITE = 1e-12
+"""An inertia tensor is positive definite when its smallest principal moment is above
+this fraction of its largest."""
+TRIANGLE_SLACK = 1e-9
+"""Relative rounding allowed in the triangle inequality of principal moments."""
+
 
 def inertial_problems(where: str, inertial, eig: list[float] | None = None) -> list[Problem]:
     """`eig`: the principal moments when already computed (see principal_moments)."""
@@ -28,11 +34,11 @@ def inertial_problems(where: str, inertial, eig: list[float] | None = None) -> l
     if eig is None:
         eig = np.linalg.eigvalsh(inertial.tensor).tolist()
     scale = max(max(abs(e) for e in eig), 1e-300)
-    if min(eig) <= 1e-12 * scale:
+    if min(eig) <= DEFINITE * scale:
         out.append((f"{where}.inertia", f"must be positive definite (principal moments {eig})"))
     else:
         a, b, c = sorted(eig)
-        if a + b < c * (1 - 1e-9):
+        if a + b < c * (1 - TRIANGLE_SLACK):
             out.append((f"{where}.inertia", "principal moments violate the triangle inequality "
                                             f"({a:.6g} + {b:.6g} < {c:.6g}): no rigid body has them"))
     return out
@@ -68,7 +74,7 @@ def _sound_inertials(inertials, moments) -> list[bool]:
     with np.errstate(invalid="ignore"):
         scale = np.maximum(np.abs(eig).max(axis=1), 1e-300)
         a, b, c = np.sort(eig, axis=1).T
-        ok &= (a > 1e-12 * scale) & ~(a + b < c * (1 - 1e-9))
+        ok &= (a > DEFINITE * scale) & ~(a + b < c * (1 - TRIANGLE_SLACK))
     return ok.tolist()
 
 

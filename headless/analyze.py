@@ -17,7 +17,7 @@ from scan2sim.outputs import check_output, output_dir
 
 from .afferents import afferent_rates, has_muscles
 from .legs import tarsal_links
-from .log import RunLog, read_log
+from scan2sim.exporters.runlog import RunLog, read_log
 
 
 @dataclass

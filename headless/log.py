@@ -18,7 +18,7 @@ import numpy as np
 
 from scan2sim.outputs import file_mark
 from scan2sim import __version__
-from scan2sim.exporters.runlog import FORMAT, FORMAT_VERSION, RunLog, read_log  # noqa: F401 - the reader, for callers here
+from scan2sim.exporters.runlog import FORMAT, FORMAT_VERSION
 
 CHUNK_STEPS = 512
 """The most steps in one HDF5 chunk. The runner's log process asks for chunks as long as

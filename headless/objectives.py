@@ -10,7 +10,7 @@ import numpy as np
 
 from .analyze import fictive_path, gait, stability
 from .legs import tarsal_links
-from .log import RunLog
+from scan2sim.exporters.runlog import RunLog
 
 
 @dataclass

@@ -107,7 +107,7 @@ def evaluate(job: dict) -> dict:
     (a failure is a row with its message)."""
     from .config import run_config
     from .engines.base import DivergenceError
-    from .log import read_log
+    from scan2sim.exporters.runlog import read_log
     from .objectives import scores
     from .runner import simulate
     out = Path(job["run"]["out"])

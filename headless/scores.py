@@ -28,7 +28,7 @@ from scan2sim.errors import UserError
 
 from .analyze import gait, leg_forces
 from .legs import LEGS
-from .log import RunLog
+from scan2sim.exporters.runlog import RunLog
 
 MEDIAN_WINDOW_S = 0.1
 """Median filter of the velocities before their rank correlation (as in the NeuroMechFly paper)."""

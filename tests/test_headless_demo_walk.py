@@ -12,7 +12,7 @@ from scan2sim.exporters.formats import read_model
 from scan2sim.headless.controllers.oscillators import TRIPOD, Oscillators
 from scan2sim.headless.controllers.tripod import _Leg, tripod_network_for
 from scan2sim.headless.legs import leg_tips
-from scan2sim.headless.log import read_log
+from scan2sim.exporters.runlog import read_log
 
 MESH = ["--threshold", "115", "--second-threshold", "85", "--second-box", "92:99,34:167,10:128"]
 

@@ -9,7 +9,7 @@ from scan2sim.errors import UserError
 from scan2sim.headless.controllers.replay import Replay
 from scan2sim.headless.controllers.user import UserController
 from scan2sim.headless.engines.base import DivergenceError
-from scan2sim.headless.log import read_log
+from scan2sim.exporters.runlog import read_log
 from scan2sim.headless.runner import RunConfig, simulate
 from scan2sim.headless.scene import Scene
 

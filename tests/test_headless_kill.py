@@ -12,7 +12,7 @@ import pytest
 
 from conftest import NMF
 from scan2sim.errors import UserError
-from scan2sim.headless.log import read_log
+from scan2sim.exporters.runlog import read_log
 
 DATA = NMF
 SDF = DATA / "sdf" / "neuromechfly_noLimits.sdf"

@@ -6,7 +6,8 @@ import pytest
 
 from scan2sim.errors import UserError
 from scan2sim.headless.engines.base import Observation
-from scan2sim.headless.log import Header, LogWriter, read_log
+from scan2sim.exporters.runlog import read_log
+from scan2sim.headless.log import Header, LogWriter
 
 
 def _obs(t, nd=3, nl=2):

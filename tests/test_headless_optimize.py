@@ -137,7 +137,7 @@ def test_run_writes_its_tables_plots_and_replayable_solutions(uninterrupted, ins
     replay = tmp_path / "replay.h5"
     assert main(["simulate", str(insect_xml), "--oscillators", str(uninterrupted / "solutions" / "fastest.yaml"),
                  "--duration", "0.04", "--out", str(replay), "--no-progress"]) == 0
-    from scan2sim.headless.log import read_log
+    from scan2sim.exporters.runlog import read_log
     from scan2sim.headless.objectives import scores
     s = scores(read_log(replay), {})
     assert s.speed == float(pareto[0]["speed_m_s"])  # the replay is the evaluation, bit for bit

@@ -10,7 +10,7 @@ from conftest import NMF
 from scan2sim.errors import UserError
 from scan2sim.headless.analyze import analyze
 from scan2sim.headless.controllers.oscillators import Oscillators, tripod_from_replay
-from scan2sim.headless.log import read_log
+from scan2sim.exporters.runlog import read_log
 from scan2sim.headless.runner import RunConfig, simulate
 from scan2sim.headless.scene import Scene
 

@@ -8,7 +8,7 @@ import pytest
 from conftest import NMF
 from scan2sim.headless.analyze import analyze, gait
 from scan2sim.headless.controllers.replay import Replay
-from scan2sim.headless.log import read_log
+from scan2sim.exporters.runlog import read_log
 from scan2sim.headless.runner import RunConfig, simulate
 from scan2sim.headless.scene import Scene
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from conftest import NMF
-from scan2sim.headless.log import read_log
+from scan2sim.exporters.runlog import read_log
 from scan2sim.headless.sweep import sweep
 
 DATA = NMF

@@ -11,7 +11,7 @@ from conftest import NMF
 from scan2sim.cli import main
 from scan2sim.headless.analyze import gait
 from scan2sim.headless.controllers.replay import Replay
-from scan2sim.headless.log import read_log
+from scan2sim.exporters.runlog import read_log
 from scan2sim.headless.runner import RunConfig, simulate
 from scan2sim.headless.scene import Scene
 from scan2sim.headless.scores import between_engines

@@ -14,7 +14,7 @@ from scan2sim.blender_addon import props, replay  # noqa: E402
 from scan2sim.blender_addon.scene import build_scene  # noqa: E402
 from scan2sim.exporters.transforms import Pose, matrix_to_quat, quat_to_matrix  # noqa: E402
 from scan2sim.headless import render  # noqa: E402
-from scan2sim.headless.log import read_log  # noqa: E402
+from scan2sim.exporters.runlog import read_log  # noqa: E402
 from scan2sim.headless.render.log import RenderWarning, load_for_render  # noqa: E402
 from render_synthetic import two_box_model, write_log, write_scenario, Step  # noqa: E402
 
