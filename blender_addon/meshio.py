@@ -10,10 +10,13 @@ import bpy
 import numpy as np
 import trimesh
 
+from scan2sim.exporters.meshfile import load_mesh
+
 
 def load_mesh_file(path: str | Path, scale=(1.0, 1.0, 1.0)) -> tuple[np.ndarray, np.ndarray]:
-    """Vertices (n, 3) float64 and triangles (m, 3) int of a mesh file, scaled per axis."""
-    loaded = trimesh.load(str(path), force="mesh", process=False)
+    """Vertices (n, 3) float64 and triangles (m, 3) int of a mesh file, scaled per axis;
+    a ModelError sentence for a file that is not a readable mesh."""
+    loaded = load_mesh(path, "mesh", process=False)
     # STL repeats each vertex per triangle; weld only bit-identical ones (no tolerance,
     # which would merge distinct vertices of sub-millimetre parts).
     verts, inverse = np.unique(np.asarray(loaded.vertices, dtype=float), axis=0, return_inverse=True)

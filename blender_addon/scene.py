@@ -149,8 +149,35 @@ def _enter_edit_mode(arm):
     bpy.ops.object.mode_set(mode="EDIT")
 
 
+_BUILT = ("objects", "meshes", "materials", "armatures")
+"""What building a rig adds to bpy.data, and what a failed build takes away again."""
+
+
 def build_scene(model: Model, collection=None, name: str | None = None) -> bpy.types.Object:
-    """Create the rig of `model` in `collection` (default: the scene's) and return the armature object."""
+    """Create the rig of `model` in `collection` (default: the scene's) and return the
+    armature object. All or nothing: when building fails part way (a mesh file that cannot
+    be read), everything it added is removed and the error raised, the scene as it was."""
+    before = {kind: {id_.as_pointer() for id_ in getattr(bpy.data, kind)} for kind in _BUILT}
+    active_before = bpy.context.view_layer.objects.active
+    try:
+        return _build_scene(model, collection, name)
+    except BaseException:
+        _remove_added(before)
+        if active_before is not None and active_before.name in bpy.context.view_layer.objects:
+            bpy.context.view_layer.objects.active = active_before
+        raise
+
+
+def _remove_added(before: dict[str, set[int]]) -> None:
+    if bpy.context.object is not None and bpy.context.object.mode != "OBJECT":
+        bpy.ops.object.mode_set(mode="OBJECT")
+    for kind in _BUILT:  # objects first: their data is then free to go
+        data = getattr(bpy.data, kind)
+        for id_ in [i for i in data if i.as_pointer() not in before[kind]]:
+            data.remove(id_)
+
+
+def _build_scene(model: Model, collection, name: str | None) -> bpy.types.Object:
     collection = collection or bpy.context.scene.collection
     b = _Builder(model, collection, name)
     frames = _joint_frames(model)

@@ -146,6 +146,10 @@ def _tree_problems(model: Model) -> list[Problem]:
     parent_of: dict[str, str] = {}
     world_joints = []
     for i, j in enumerate(model.joints):
+        if (j.parent in names and j.parent != WORLD and j.child in names and j.child != j.parent
+                and j.child not in parent_of):
+            parent_of[j.child] = j.name  # the usual joint: nothing to say, no message built
+            continue
         where = f"joints[{i}]"
         if j.parent != WORLD and j.parent not in names:
             out.append((f"{where}.parent", f"joint {j.name!r} names parent link {j.parent!r}, which does not exist"))
@@ -317,7 +321,8 @@ def _coupling_problems(model: Model, link_names: set[str]) -> list[tuple[str, st
 
     for i, j in enumerate(model.joints):
         for k, d in enumerate(j.dofs):
-            coupling(f"joints[{i}].dofs[{k}].coupling", d.coupling)
+            if d.coupling is not None:
+                coupling(f"joints[{i}].dofs[{k}].coupling", d.coupling)
     surfaces = {w.name for w in model.wrap_surfaces}
     for i, w in enumerate(model.wrap_surfaces):
         where = f"wrap_surfaces[{i}]"

@@ -26,8 +26,9 @@ def _check_stl(path: Path, data: bytes) -> None:
                          f"({84 + 50 * n} bytes) but it has {len(data)} bytes; re-export it")
 
 
-def load_mesh(path: str | Path, what: str = "mesh"):
-    """A trimesh.Trimesh from `path`, processed as trimesh does by default."""
+def load_mesh(path: str | Path, what: str = "mesh", process: bool = True):
+    """A trimesh.Trimesh from `path`, processed as trimesh does by default (`process`
+    False: the file's vertices as they are, none merged)."""
     import io
 
     import trimesh
@@ -41,7 +42,7 @@ def load_mesh(path: str | Path, what: str = "mesh"):
     if kind == "stl":
         _check_stl(p, data)
     try:
-        mesh = trimesh.load(io.BytesIO(data), file_type=kind, force="mesh")
+        mesh = trimesh.load(io.BytesIO(data), file_type=kind, force="mesh", process=process)
     except Exception as e:  # noqa: BLE001 - a parser's failure on a bad file, told as a sentence
         raise ModelError(f"{what} {p} cannot be read as {kind.upper()} ({type(e).__name__}); re-export it") from None
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:

@@ -11,8 +11,6 @@ from functools import lru_cache
 from importlib import resources
 from pathlib import Path
 
-import jsonschema
-
 from .checks import check_model
 from scan2sim.inputs import read_input_bytes
 from scan2sim.outputs import output_dir
@@ -158,7 +156,8 @@ def _path_text(path) -> str:
     return out
 
 
-def _schema_message(err: jsonschema.ValidationError) -> str:
+def _schema_message(err) -> str:
+    """`err`: a jsonschema.ValidationError."""
     v = err.validator
     if v == "exclusiveMinimum":
         return f"must be > {err.validator_value} (is {err.instance})"
@@ -175,6 +174,8 @@ def _schema_message(err: jsonschema.ValidationError) -> str:
 
 
 def dict_problems(data) -> list[tuple[str, str]]:
+    import jsonschema  # here, not at the top: reading an SDF or URDF imports this module for its muscles
+
     validator = jsonschema.Draft202012Validator(schema())
     errors = sorted(validator.iter_errors(data), key=lambda e: [str(p) for p in e.absolute_path])
     return [(_path_text(e.absolute_path), _schema_message(e)) for e in errors]

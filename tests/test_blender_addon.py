@@ -195,6 +195,25 @@ def test_operators_build_a_rig_that_exports_to_every_format_and_passes_the_refer
                 assert np.allclose(found[lk.name], lk.pose.xyz, atol=1e-6), (engine, lk.name, found[lk.name])
 
 
+def test_a_failed_import_leaves_the_scene_as_it_was(empty, tmp_path, sample):
+    bug_rig()  # the user's own work, which a failed import must not touch
+    write_model_json(sample, tmp_path / "in")
+    model = read_model(tmp_path / "in")
+    # The last mesh the rig is built with, cut short: reading the model does not open it, so
+    # building fails part way, with the armature and the first meshes already made.
+    last = [g.geometry.path for lk in model.topological_links() for g in lk.visuals
+            if type(g.geometry).__name__ == "Mesh"][-1]
+    data = Path(last).read_bytes()
+    Path(last).write_bytes(data[: len(data) // 2])
+    before = fingerprint()
+    counts = {kind: len(getattr(bpy.data, kind)) for kind in ("objects", "meshes", "materials", "armatures")}
+    with pytest.raises(RuntimeError, match="is truncated") as e:
+        bpy.ops.scan2sim.import_model(filepath=str(tmp_path / "in" / "model.json"))
+    assert "Traceback" not in str(e.value)
+    assert {kind: len(getattr(bpy.data, kind)) for kind in counts} == counts
+    assert fingerprint() == before
+
+
 def test_imported_sample_model_exports_back_to_the_same_model(empty, tmp_path, sample):
     write_model_json(sample, tmp_path / "in")
     assert bpy.ops.scan2sim.import_model(filepath=str(tmp_path / "in" / "model.json")) == {"FINISHED"}
