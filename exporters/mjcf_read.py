@@ -515,6 +515,9 @@ class _Tree:
             return Mesh(mesh.path, mesh.scale), self.r.pose(a)
         if kind not in ("box", "sphere", "cylinder", "capsule"):
             a.fail(f"geom type {kind!r} is unknown")
+        if "mesh" in a:  # MuJoCo then ignores size and fits the primitive to the mesh
+            a.fail(f"fits a {kind} to mesh {a.get('mesh')!r}, which scan2sim does not do; give the {kind} its "
+                   "size (or fromto) and remove the mesh attribute, or make it a mesh geom")
         size = a.floats("size", (1, 2, 3), (0.0, 0.0, 0.0))
         pose = self.r.pose(a)
         half = None

@@ -421,6 +421,9 @@ def test_hostile_and_bad_input_is_refused_clearly(tmp_path):
                        "</body></worldbody></mujoco>", "class 'nope' is not defined")
     _refused(tmp_path, f'<mujoco><worldbody><body name="a">{BODY}<body name="b">{BODY}<freejoint/></body>'
                        "</body></worldbody></mujoco>", "body 'b'", "free joint")
+    _refused(tmp_path, f'<mujoco><asset><mesh name="leg" file="fit.stl"/></asset><worldbody><body name="a">{BODY}'
+                       '<geom type="capsule" mesh="leg"/></body></worldbody></mujoco>',
+             "body 'a' geom", "fits a capsule to mesh 'leg'", "give the capsule its size")
     _refused(tmp_path, f'<mujoco><compiler inertiafromgeom="true"/><worldbody><body name="a">{BODY}</body>'
                        "</worldbody></mujoco>", "inertiafromgeom")
     _refused(tmp_path, f'<mujoco><worldbody><body name="a">{BODY}<site name="s1"/><body name="b">{BODY}'
