@@ -126,9 +126,9 @@ class _Reader:
             a.fail(f"eulerseq={self.eulerseq!r} must be three letters from xyzXYZ")
         if c.get("coordinate", "local") != "local":
             a.fail("coordinate='global' (MuJoCo 1.x) is not supported; convert the file to local coordinates")
-        if a.choice("inertiafromgeom", ("auto", "false", "true"), "auto") == "true":
-            a.fail("inertiafromgeom='true' makes MuJoCo compute every inertia from the geoms, which scan2sim does "
-                   "not do; give each body an <inertial> and set inertiafromgeom='false'")
+        self.inertiafromgeom = a.choice("inertiafromgeom", ("auto", "false", "true"), "auto")
+        low, high = a.floats("inertiagrouprange", 2, (0, 5))
+        self.inertia_groups = (int(low), int(high))
         self.autolimits = a.choice("autolimits", ("true", "false"), "true") == "true"
         self.meshdir = c.get("meshdir", c.get("assetdir", ""))
 
@@ -189,6 +189,7 @@ class _Reader:
     def assets(self) -> None:
         self.confine_files()
         self.meshes: dict[str, Mesh] = {}
+        self.mesh_inertia: dict[str, str] = {}
         self.materials: dict[str, Material] = {}
         base = self.path.parent / self.meshdir
         for el in self.root.findall("asset/*"):
@@ -209,6 +210,7 @@ class _Reader:
                 except ModelError as e:
                     raise ModelError(e.problems, source=self.source) from None
                 self.meshes[name] = Mesh(path, tuple(a.floats("scale", 3, (1.0, 1.0, 1.0))))
+                self.mesh_inertia[name] = a.choice("inertia", ("legacy", "exact", "convex", "shell"), "legacy")
             elif tag == "material":
                 a = self.attrs(el, "material", f"material {el.get('name')!r}")
                 name = el.get("name")
@@ -274,6 +276,27 @@ class _Reader:
                 yield from self.contents(child, offset @ self.pose(fa), cc, label)
             else:
                 yield tag, child, offset, childclass
+
+
+def solid_inertia(g) -> tuple[float, tuple[float, float, float]]:
+    """Volume of a uniform solid primitive, and its principal moments per unit mass about
+    its centre in its own axes (a cylinder's and a capsule's along z)."""
+    if isinstance(g, Sphere):
+        r = g.radius
+        return 4.0 / 3.0 * math.pi * r ** 3, (0.4 * r * r,) * 3
+    if isinstance(g, Box):
+        x, y, z = g.size
+        return x * y * z, ((y * y + z * z) / 12.0, (x * x + z * z) / 12.0, (x * x + y * y) / 12.0)
+    r, h = g.radius, g.length
+    cylinder = math.pi * r * r * h
+    if isinstance(g, Cylinder):
+        side = (3.0 * r * r + h * h) / 12.0
+        return cylinder, (side, side, 0.5 * r * r)
+    # A capsule: the cylinder and two hemispheres, each moment weighted by its share of the volume.
+    ball = 4.0 / 3.0 * math.pi * r ** 3
+    c, b = cylinder / (cylinder + ball), ball / (cylinder + ball)
+    side = c * (3.0 * r * r + h * h) / 12.0 + b * (0.4 * r * r + h * h / 4.0 + 3.0 / 8.0 * h * r)
+    return cylinder + ball, (side, side, c * 0.5 * r * r + b * 0.4 * r * r)
 
 
 def _z_to(v) -> tuple[float, ...]:
@@ -354,7 +377,10 @@ class _Tree:
         free, dofs, frame, correction = self.read_joints(name, label, parts, parent)
         pose = (parent_pose @ rel if parent_pose is not None else rel) @ correction
         visuals, collisions = self.geoms(name, label, parts["geom"])
-        self.links.append(Link(name, pose, self.inertial(label, parts["inertial"]), visuals, collisions))
+        inertial = self.inertial(label, parts["inertial"])
+        if self.r.inertiafromgeom == "true" or (self.r.inertiafromgeom == "auto" and inertial is None):
+            inertial = self.geom_inertial(label, parts["geom"])
+        self.links.append(Link(name, pose, inertial, visuals, collisions))
         if not free:
             self.joints.append(self.joint(name, parent, dofs, frame))
         for site, off, ccc in parts["site"]:
@@ -484,6 +510,59 @@ class _Tree:
         frame = off @ pose
         r = frame.rotation
         return Inertial.from_tensor(mass, frame.xyz, r @ t @ r.T)
+
+    def geom_inertial(self, label: str, els: list) -> Inertial | None:
+        """The body's mass and inertia from its geoms, as MuJoCo's compiler derives them
+        (inertiafromgeom): each geom in inertiagrouprange a uniform solid of its `mass`,
+        else of `density` (default 1000) times its volume; None when they weigh nothing."""
+        low, high = self.r.inertia_groups
+        parts = []
+        for k, (el, off, cc) in enumerate(els):
+            a = self.r.attrs(el, "geom", f"{label} geom {el.get('name') or k!r}", cc)
+            if not low <= int(a.number("group", 0)) <= high:
+                continue
+            if a.choice("shellinertia", ("true", "false"), "false") == "true":
+                a.fail("shellinertia='true' (a hollow geom's inertia) is not supported; give the body an <inertial>")
+            shape, pose = self.shape(a)
+            if isinstance(shape, Mesh):
+                volume, centre, unit = self.mesh_solid(a, shape)
+            else:
+                (volume, moments), centre = solid_inertia(shape), np.zeros(3)
+                unit = np.diag(moments)
+            mass = a.number("mass", None)
+            if mass is None:
+                mass = a.number("density", 1000.0) * volume
+            if mass < 0:
+                a.fail(f"mass {mass} is negative")
+            pose = off @ pose
+            parts.append((mass, pose.transform_point(centre), pose.rotation @ unit @ pose.rotation.T))
+        total = sum(m for m, _, _ in parts)
+        if not total > 0:
+            return None
+        com = sum(m * c for m, c, _ in parts) / total
+        tensor = np.zeros((3, 3))
+        for m, c, unit in parts:
+            d = c - com
+            tensor += m * (unit + np.dot(d, d) * np.eye(3) - np.outer(d, d))
+        return Inertial.from_tensor(total, tuple(com), tensor)
+
+    def mesh_solid(self, a: _Attrs, g: Mesh) -> tuple[float, np.ndarray, np.ndarray]:
+        """Volume, centre (geom frame) and tensor per unit mass about it of a mesh geom's
+        solid, as MuJoCo integrates a closed mesh (its convex hull for inertia='convex')."""
+        from .meshfile import load_mesh
+        mode = self.r.mesh_inertia[a.get("mesh")]
+        if mode == "shell":
+            a.fail(f"mesh {a.get('mesh')!r} has inertia='shell' (a hollow mesh), which scan2sim does not derive; "
+                   "give the body an <inertial>")
+        mesh = load_mesh(g.path, f"mesh {a.get('mesh')!r}")
+        mesh.apply_scale(np.asarray(g.scale, dtype=float))
+        if mode == "convex":
+            mesh = mesh.convex_hull
+        if not mesh.is_watertight or not mesh.volume > 0:
+            a.fail(f"mesh {a.get('mesh')!r} is not a closed surface, so it has no volume to derive the body's "
+                   "inertia from; close the mesh or give the body an <inertial>")
+        props = mesh.mass_properties  # at density 1
+        return float(props["volume"]), np.asarray(props["center_mass"]), np.asarray(props["inertia"]) / props["volume"]
 
     def geoms(self, body: str, label: str, els: list) -> tuple[list[Visual], list[Collision]]:
         visuals, collisions = [], []

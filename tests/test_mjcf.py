@@ -17,6 +17,7 @@ from modelcompare import assert_models_equal  # noqa: E402
 from reference import mujoco_compile_and_step  # noqa: E402
 from strategies import models  # noqa: E402
 
+from scan2sim.exporters.checks import model_problems  # noqa: E402
 from scan2sim.exporters.mjcf import read_mjcf, write_mjcf  # noqa: E402
 from scan2sim.exporters.model import (WORLD, Box, Collision, Cylinder, Dof, Inertial, Joint, Link,  # noqa: E402
                                       Material, Mesh, Model, ModelError, Sphere, Visual)
@@ -424,13 +425,86 @@ def test_hostile_and_bad_input_is_refused_clearly(tmp_path):
     _refused(tmp_path, f'<mujoco><asset><mesh name="leg" file="fit.stl"/></asset><worldbody><body name="a">{BODY}'
                        '<geom type="capsule" mesh="leg"/></body></worldbody></mujoco>',
              "body 'a' geom", "fits a capsule to mesh 'leg'", "give the capsule its size")
-    _refused(tmp_path, f'<mujoco><compiler inertiafromgeom="true"/><worldbody><body name="a">{BODY}</body>'
-                       "</worldbody></mujoco>", "inertiafromgeom")
+    (tmp_path / "model").mkdir(exist_ok=True)
+    (tmp_path / "model" / "open.stl").write_text("solid x\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\n"
+                                                 "vertex 1 0 0\nvertex 0 1 0\nendloop\nendfacet\nendsolid x\n")
+    _refused(tmp_path, '<mujoco><asset><mesh name="m" file="open.stl"/></asset><worldbody><body name="a">'
+                       '<geom type="mesh" mesh="m"/></body></worldbody></mujoco>', "body 'a' geom",
+             "mesh 'm' is not a closed surface", "give the body an <inertial>")
     _refused(tmp_path, f'<mujoco><worldbody><body name="a">{BODY}<site name="s1"/><body name="b">{BODY}'
                        '<joint name="j"/><site name="s2"/></body></body></worldbody>'
                        '<tendon><spatial name="t"><site site="s1"/><site site="s2"/></spatial></tendon>'
                        '<actuator><muscle name="mu" tendon="t" force="1"/></actuator></mujoco>',
              "muscle 'mu'", "lengthrange")
+
+
+GEOM_MASSES = """<mujoco>
+  <compiler angle="radian"/>
+  <default><default class="light"><geom density="300"/></default></default>
+  <asset><mesh name="ell" file="ell.stl" scale="1 2 1"/><mesh name="hull" file="ell.stl" inertia="convex"/></asset>
+  <worldbody>
+    <body name="thorax" pos="0.1 0 0.2" euler="0.3 0 0.2">
+      <freejoint/>
+      <geom type="box" size="0.02 0.01 0.005" pos="0.01 0 0" quat="0.9 0.1 0.3 0.2"/>
+      <geom type="sphere" size="0.008" pos="-0.02 0.01 0" class="light"/>
+      <geom type="capsule" fromto="0 0 0 0.03 0.02 -0.01" size="0.003" mass="0.004"/>
+      <geom type="box" size="1 1 1" group="4" contype="0" conaffinity="0" mass="0.5"/>
+      <geom type="sphere" size="1" group="6"/>
+      <body name="leg" pos="0.03 0.02 -0.01">
+        <joint name="hip" axis="0 1 0" ref="0.4"/>
+        <geom type="cylinder" size="0.002 0.01" pos="0 0 -0.01" euler="0.2 0.1 0"/>
+        <geom type="capsule" size="0.0015 0.008" pos="0.005 0 -0.02"/>
+      </body>
+      <body name="abdomen" pos="-0.01 -0.02 0" quat="0.8 0.2 0.1 0.3">
+        <joint name="petiole" axis="0 0 1"/>
+        <geom type="mesh" mesh="ell" pos="0.002 0.001 0" euler="0.4 0.5 0.6" density="1100"/>
+        <geom type="mesh" mesh="hull" pos="-0.01 0 0" mass="0.0002"/>
+        <geom type="sphere" size="0.002" pos="0 0 0.004"/>
+      </body>
+      <body name="given" pos="-0.03 0 0">
+        <joint name="neck" axis="1 0 0"/>
+        <inertial pos="0 0 0.001" mass="0.002" diaginertia="1e-7 2e-7 2.5e-7"/>
+        <geom type="sphere" size="0.01"/>
+      </body>
+    </body>
+  </worldbody>
+</mujoco>"""
+
+
+@pytest.mark.parametrize("mode", ["auto", "true"])
+def test_body_inertia_derived_from_geoms_as_mujoco_compiles_it(tmp_path, mode):
+    """Bodies with mass on their geoms only (MuJoCo's inertiafromgeom): the same mass,
+    centre of mass and principal moments as MuJoCo's compiler gives each body."""
+    import mujoco
+
+    # A closed L-shaped (not convex) mesh: MuJoCo integrates its solid, or its hull's.
+    cells = np.zeros((3, 2, 1), bool)
+    cells[:, 0, 0] = cells[0, 1, 0] = True
+    ell = trimesh.voxel.VoxelGrid(cells).marching_cubes
+    ell.apply_scale(0.004)
+    ell.apply_translation((0.003, -0.002, 0.001))
+    assert ell.is_watertight and not ell.is_convex
+    ell.export(tmp_path / "ell.stl")
+    path = tmp_path / "geoms.xml"
+    path.write_text(GEOM_MASSES.replace("<compiler ", f'<compiler inertiafromgeom="{mode}" '))
+    mj = mujoco.MjModel.from_xml_path(str(path))
+    data = mujoco.MjData(mj)
+    data.qpos[:] = 0.0  # the Model's zero pose: the hip's ref undone
+    data.qpos[:7] = mj.qpos0[:7]
+    mujoco.mj_kinematics(mj, data)
+    m = read_mjcf(path)
+    assert model_problems(m) == []
+    for lk in m.links:
+        b = mj.body(lk.name).id
+        i = lk.inertial
+        assert i.mass == pytest.approx(mj.body_mass[b], rel=1e-12), lk.name
+        assert np.allclose(lk.pose.transform_point(i.com), data.xipos[b], atol=1e-12), lk.name
+        assert np.allclose(sorted(np.linalg.eigvalsh(i.tensor)), sorted(mj.body_inertia[b]), rtol=1e-9, atol=0), lk.name
+    given = m.link("given").inertial
+    if mode == "auto":  # an <inertial> wins over the geoms
+        assert given.mass == pytest.approx(0.002)
+    else:
+        assert given.mass == pytest.approx(1000 * 4 / 3 * math.pi * 0.01 ** 3)
 
 
 def test_outside_mesh_allowed_when_asked(tmp_path):
