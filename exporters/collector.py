@@ -11,18 +11,11 @@ from collections.abc import Iterator
 def collector_paused() -> Iterator[None]:
     """Reading, checking and writing make millions of small objects without reference
     cycles; the cycle collector would walk all of them again and again as they
-    accumulate. Usable as a decorator.
-
-    On leaving, what the block made is moved to the oldest generation unscanned
-    (freeze, then unfreeze): re-enabled as it was, the collector's next young pass
-    would walk every object made meanwhile at once. The oldest generation is still
-    collected in full passes, so a cycle made here is not lost for good."""
+    accumulate. Usable as a decorator."""
     was_on = gc.isenabled()
     gc.disable()
     try:
         yield
     finally:
         if was_on:
-            gc.freeze()
-            gc.unfreeze()
             gc.enable()

@@ -129,6 +129,9 @@ class _Reader:
         self.inertiafromgeom = a.choice("inertiafromgeom", ("auto", "false", "true"), "auto")
         low, high = a.floats("inertiagrouprange", 2, (0, 5))
         self.inertia_groups = (int(low), int(high))
+        self.boundmass, self.boundinertia = a.number("boundmass", 0.0), a.number("boundinertia", 0.0)
+        if self.boundmass < 0 or self.boundinertia < 0:
+            a.fail("boundmass and boundinertia must be >= 0")
         self.autolimits = a.choice("autolimits", ("true", "false"), "true") == "true"
         self.meshdir = c.get("meshdir", c.get("assetdir", ""))
 
@@ -380,7 +383,7 @@ class _Tree:
         inertial = self.inertial(label, parts["inertial"])
         if self.r.inertiafromgeom == "true" or (self.r.inertiafromgeom == "auto" and inertial is None):
             inertial = self.geom_inertial(label, parts["geom"])
-        self.links.append(Link(name, pose, inertial, visuals, collisions))
+        self.links.append(Link(name, pose, self.bounded(inertial), visuals, collisions))
         if not free:
             self.joints.append(self.joint(name, parent, dofs, frame))
         for site, off, ccc in parts["site"]:
@@ -510,6 +513,20 @@ class _Tree:
         frame = off @ pose
         r = frame.rotation
         return Inertial.from_tensor(mass, frame.xyz, r @ t @ r.T)
+
+    def bounded(self, inertial: Inertial | None) -> Inertial | None:
+        """The compiler's boundmass and boundinertia: every body's mass and principal
+        moments raised to at least these, as MuJoCo does (a body without any mass too)."""
+        low_mass, low_moment = self.r.boundmass, self.r.boundinertia
+        if low_mass <= 0 and low_moment <= 0:
+            return inertial
+        if inertial is None:
+            inertial = Inertial(0.0, (0.0, 0.0, 0.0), (0.0,) * 6)
+        moments, axes = np.linalg.eigh(inertial.tensor)
+        tensor = axes @ np.diag(np.maximum(moments, low_moment)) @ axes.T if (moments < low_moment).any() \
+            else inertial.tensor
+        mass = max(inertial.mass, low_mass)
+        return Inertial.from_tensor(mass, inertial.com, tensor) if mass > 0 else None
 
     def geom_inertial(self, label: str, els: list) -> Inertial | None:
         """The body's mass and inertia from its geoms, as MuJoCo's compiler derives them

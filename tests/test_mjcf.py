@@ -507,6 +507,26 @@ def test_body_inertia_derived_from_geoms_as_mujoco_compiles_it(tmp_path, mode):
         assert given.mass == pytest.approx(1000 * 4 / 3 * math.pi * 0.01 ** 3)
 
 
+def test_boundmass_and_boundinertia_raise_every_body_as_mujoco_does(tmp_path):
+    import mujoco
+
+    path = tmp_path / "bound.xml"
+    path.write_text('<mujoco><compiler boundmass="0.5" boundinertia="0.02" inertiafromgeom="auto"/><worldbody>'
+                    '<body name="light"><freejoint/>'
+                    '<inertial pos="0 0 0.1" mass="0.1" fullinertia="0.01 0.03 0.05 0.001 0 0"/>'
+                    '<body name="bare" pos="0 0 1"><joint name="j"/></body>'
+                    '<body name="ball" pos="1 0 0"><joint name="k"/><geom type="sphere" size="0.1"/></body>'
+                    '</body></worldbody></mujoco>')
+    mj = mujoco.MjModel.from_xml_path(str(path))
+    m = read_mjcf(path)
+    for lk in m.links:
+        b = mj.body(lk.name).id
+        assert lk.inertial.mass == pytest.approx(mj.body_mass[b], rel=1e-12), lk.name
+        assert np.allclose(sorted(np.linalg.eigvalsh(lk.inertial.tensor)), sorted(mj.body_inertia[b]),
+                           rtol=1e-9, atol=1e-15), lk.name
+    assert m.link("bare").inertial.mass == 0.5 and m.link("ball").inertial.mass > 4
+
+
 def test_outside_mesh_allowed_when_asked(tmp_path):
     (tmp_path / "shared").mkdir()
     (tmp_path / "shared" / "m.stl").write_text("solid x\nendsolid x\n")
