@@ -20,7 +20,7 @@ from multiprocessing import Pipe
 import numpy as np
 
 from scan2sim.errors import UserError
-from scan2sim.processes import worker_init
+from scan2sim.processes import interrupts_deferred, worker_init
 
 from .log import Header, LogWriter, one_step
 
@@ -60,7 +60,7 @@ class LogProcess:
     # -- parent side ---------------------------------------------------------------------------------
     def _expect(self, what: str):
         try:
-            kind, payload = self._conn.recv()
+            kind, payload = self._recv()
         except EOFError:
             self._reap()
             raise UserError("the log writer process died; the log may be incomplete") from None
@@ -70,6 +70,16 @@ class LogProcess:
         if kind != what:
             raise RuntimeError(f"log writer said {kind!r}, expected {what!r}")
         return payload
+
+    # A message is written (and read) in several pieces; Ctrl-C between two would leave half
+    # a message in the pipe and both sides waiting for the rest. It is held to the end.
+    def _send(self, message) -> None:
+        with interrupts_deferred():
+            self._conn.send(message)
+
+    def _recv(self):
+        with interrupts_deferred():
+            return self._conn.recv()
 
     def _reap(self):
         if self.pid:
@@ -90,26 +100,26 @@ class LogProcess:
         if n == 0:
             self._free.append(k)
             return
-        self._conn.send(("raw", (k, n, small, state)))
+        self._send(("raw", (k, n, small, state)))
 
     def append(self, obs, controller_state=None):
         self.append_steps(*one_step(obs, controller_state))
 
     def append_steps(self, steps, controller_state=None):
-        self._conn.send(("steps", (steps, controller_state)))
+        self._send(("steps", (steps, controller_state)))
 
     def note(self, key: str, value):
         """An extra root attribute of the log."""
-        self._conn.send(("note", (key, value)))
+        self._send(("note", (key, value)))
 
     def close(self, status: str = "finished", message: str = ""):
         if not self.pid:
             return
         # Steps the parent decoded itself (closed-loop controllers) were counted there.
-        self._conn.send(("close", (status, message, getattr(self.engine, "contact_overflow", 0))))
+        self._send(("close", (status, message, getattr(self.engine, "contact_overflow", 0))))
         try:
             while True:
-                kind, payload = self._conn.recv()
+                kind, payload = self._recv()
                 if kind == "closed":
                     break
                 if kind == "error":
