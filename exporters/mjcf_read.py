@@ -379,10 +379,11 @@ class _Tree:
                 parts[tag].append((child, off, ccc))
         free, dofs, frame, correction = self.read_joints(name, label, parts, parent)
         pose = (parent_pose @ rel if parent_pose is not None else rel) @ correction
-        visuals, collisions = self.geoms(name, label, parts["geom"])
+        geoms = self.read_geoms(name, label, parts["geom"])
+        visuals, collisions = self.geoms(geoms)
         inertial = self.inertial(label, parts["inertial"])
         if self.r.inertiafromgeom == "true" or (self.r.inertiafromgeom == "auto" and inertial is None):
-            inertial = self.geom_inertial(label, parts["geom"])
+            inertial = self.geom_inertial(geoms)
         self.links.append(Link(name, pose, self.bounded(inertial), visuals, collisions))
         if not free:
             self.joints.append(self.joint(name, parent, dofs, frame))
@@ -528,19 +529,27 @@ class _Tree:
         mass = max(inertial.mass, low_mass)
         return Inertial.from_tensor(mass, inertial.com, tensor) if mass > 0 else None
 
-    def geom_inertial(self, label: str, els: list) -> Inertial | None:
+    def read_geoms(self, body: str, label: str, els: list) -> list[tuple[str, _Attrs, object, Pose]]:
+        """Each geom of a body once: its name, attributes (with its class), shape and pose in the body."""
+        out = []
+        for k, (el, off, cc) in enumerate(els):
+            name = el.get("name") or f"{body}_geom{k}"
+            a = self.r.attrs(el, "geom", f"{label} geom {name!r}", cc)
+            shape, pose = self.shape(a)
+            out.append((self.r.extra("geom_names", name, name), a, shape, off @ pose))
+        return out
+
+    def geom_inertial(self, geoms: list) -> Inertial | None:
         """The body's mass and inertia from its geoms, as MuJoCo's compiler derives them
         (inertiafromgeom): each geom in inertiagrouprange a uniform solid of its `mass`,
         else of `density` (default 1000) times its volume; None when they weigh nothing."""
         low, high = self.r.inertia_groups
         parts = []
-        for k, (el, off, cc) in enumerate(els):
-            a = self.r.attrs(el, "geom", f"{label} geom {el.get('name') or k!r}", cc)
+        for _, a, shape, pose in geoms:
             if not low <= int(a.number("group", 0)) <= high:
                 continue
             if a.choice("shellinertia", ("true", "false"), "false") == "true":
                 a.fail("shellinertia='true' (a hollow geom's inertia) is not supported; give the body an <inertial>")
-            shape, pose = self.shape(a)
             if isinstance(shape, Mesh):
                 volume, centre, unit = self.mesh_solid(a, shape)
             else:
@@ -551,7 +560,6 @@ class _Tree:
                 mass = a.number("density", 1000.0) * volume
             if mass < 0:
                 a.fail(f"mass {mass} is negative")
-            pose = off @ pose
             parts.append((mass, pose.transform_point(centre), pose.rotation @ unit @ pose.rotation.T))
         total = sum(m for m, _, _ in parts)
         if not total > 0:
@@ -581,14 +589,9 @@ class _Tree:
         props = mesh.mass_properties  # at density 1
         return float(props["volume"]), np.asarray(props["center_mass"]), np.asarray(props["inertia"]) / props["volume"]
 
-    def geoms(self, body: str, label: str, els: list) -> tuple[list[Visual], list[Collision]]:
+    def geoms(self, geoms: list) -> tuple[list[Visual], list[Collision]]:
         visuals, collisions = [], []
-        for k, (el, off, cc) in enumerate(els):
-            name = el.get("name") or f"{body}_geom{k}"
-            a = self.r.attrs(el, "geom", f"{label} geom {name!r}", cc)
-            name = self.r.extra("geom_names", name, name)
-            shape, pose = self.shape(a)
-            pose = off @ pose
+        for name, a, shape, pose in geoms:
             contype, conaffinity, group = (int(a.number(key, d)) for key, d in (("contype", 1), ("conaffinity", 1),
                                                                                  ("group", 0)))
             material = self.material(a, name)
