@@ -1,6 +1,6 @@
 """A run described as a plain dict (from the command line or a sweep's YAML) and
 turned into a RunConfig. Keys: model, out, engine, units, allow_outside_paths,
-duration, untether, flush_interval, scene {...}, physics {...}, controller {kind:
+duration, untether, flush_interval, log_beside, scene {...}, physics {...}, controller {kind:
 replay|oscillators|user|passive, ...}."""
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from .runner import RunConfig
 from .scene import Physics, Scene
 
 RUN_KEYS = {"model", "out", "engine", "units", "allow_outside_paths", "duration", "untether", "flush_interval",
-            "scene", "physics", "controller", "progress", "force"}
+            "scene", "physics", "controller", "progress", "force", "log_beside"}
 # The controller settings that name files a run reads (its output may not replace them).
 INPUT_KEYS = ("table", "network", "ref", "excitations")
 

@@ -27,6 +27,33 @@ from .log import Header, LogWriter, one_step
 SLOTS = 2
 
 
+def open_log(path, header: Header, flush_every: int, engine=None, block: int = 0, beside: bool = True):
+    """The run's log writer: a LogProcess (beside the run) or an InlineLog (in its process)."""
+    if beside:
+        return LogProcess(path, header, flush_every, engine=engine, block=block)
+    return InlineLog(path, header, flush_every, engine=engine)
+
+
+class InlineLog(LogWriter):
+    """LogProcess's interface, written in the run's own process: for runs that already
+    fill every core (an optimisation's evaluations), where a writer process per run
+    only competes with the other runs."""
+
+    def __init__(self, path, header: Header, flush_every: int, engine=None):
+        super().__init__(path, header, flush_every=1, chunk_steps=flush_every)
+        self.engine = engine
+
+    def slot(self) -> None:
+        """No shared slots: the engine decodes its steps in this process."""
+        return None
+
+    def close(self, status: str = "finished", message: str = ""):
+        overflow = self.engine.contact_overflow if self.engine is not None else 0
+        if overflow and self._file is not None:
+            self.note("contact_overflow_steps", overflow)
+        super().close(status, message)
+
+
 def _shared(shape: tuple, dtype=np.float64) -> np.ndarray:
     size = max(1, int(np.prod(shape)) * np.dtype(dtype).itemsize)
     out = np.frombuffer(mmap.mmap(-1, size), dtype=dtype, count=int(np.prod(shape))).reshape(shape)
@@ -116,7 +143,7 @@ class LogProcess:
         if not self.pid:
             return
         # Steps the parent decoded itself (closed-loop controllers) were counted there.
-        self._send(("close", (status, message, getattr(self.engine, "contact_overflow", 0))))
+        self._send(("close", (status, message, self.engine.contact_overflow if self.engine is not None else 0)))
         try:
             while True:
                 kind, payload = self._recv()

@@ -265,7 +265,9 @@ def _job(s: Settings, space: Space, body: Body, network: dict, out: Path, gen: i
     run = {"model": s.model, "out": str(out / "runs" / f"gen{gen:04d}_{k:03d}" / "run.h5"), "engine": s.engine,
            "units": s.units, "allow_outside_paths": s.allow_outside_paths, "duration": s.duration,
            "scene": {"kind": s.scene}, "physics": {"timestep": s.timestep},
-           "controller": {"kind": "oscillators", "network": network}, "progress": False}
+           "controller": {"kind": "oscillators", "network": network}, "progress": False,
+           # Evaluations fill every core already: a log writer process each would compete with them.
+           "log_beside": False}
     return {"run": run, "limits": body.limits, "driven": list(dict.fromkeys(m["dof"] for m in network["muscles"])),
             "keep_log": s.keep_logs}
 

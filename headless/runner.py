@@ -17,7 +17,7 @@ from .controllers.base import PYBULLET_KD, PYBULLET_KP, DEFAULT_MAX_TORQUE, Acti
 from .engines import make_engine
 from .engines.base import DivergenceError, Steps
 from .log import Header
-from .log_process import LogProcess
+from .log_process import open_log
 from .scene import Physics, Scene
 from .source import open_source
 
@@ -41,6 +41,9 @@ class RunConfig:
     allow_outside_paths: bool = False
     progress: bool = True
     log: bool = True
+    log_beside: bool = True
+    """Write the log in a child process beside the run (HDF5 writing overlaps the steps);
+    False writes it in the run's own process, for runs that already fill every core."""
     force: bool = False
     """Replace an existing log at `out` (only one scan2sim wrote)."""
     inputs: tuple[str, ...] = ()
@@ -215,7 +218,7 @@ def _run(cfg, source, engine) -> RunResult:
                     scene, _physics_record(cfg.physics, engine), str(source.given), engine.total_mass, engine.ball,
                     ctrl.state_widths())
     block = max(1, int(round(cfg.flush_interval / dt)))
-    writer = LogProcess(cfg.out, header, flush_every=block, engine=engine, block=block) if cfg.log else None
+    writer = open_log(cfg.out, header, block, engine=engine, block=block, beside=cfg.log_beside) if cfg.log else None
     if writer and engine.ground_height is not None:
         writer.note("ground_height", float(engine.ground_height))
     loop = _StepLoop(engine, ctrl, apply, start, held, writer)

@@ -52,6 +52,27 @@ def test_tripod_network_moves_each_foot_on_a_forward_stroke(sample):
         assert np.ptp(feet[:, 1]) < 0.5 * np.ptp(x)  # not a sideways push
 
 
+def test_leg_kinematics_and_jacobian_are_those_of_the_hinges(sample):
+    """The foot is the built foot turned about each hinge's built axis and centre, the
+    last hinge first (independent of the product-of-exponentials code), and the analytic
+    Jacobian equals central differences of it."""
+    from scipy.spatial.transform import Rotation
+    rng = np.random.default_rng(3)
+    for leg, tip in leg_tips([lk.name for lk in sample.links]).items():
+        chain = _Leg.of(sample, leg, tip)
+        for _ in range(4):
+            q = rng.normal(0, 0.6, len(chain.dofs))
+            p = chain.foot0.copy()
+            for k in reversed(range(len(q))):
+                p = chain.centres[k] + Rotation.from_rotvec(chain.axes[k] * q[k]).apply(p - chain.centres[k])
+            foot, jac = chain.pose(q)
+            np.testing.assert_allclose(foot, p, rtol=0, atol=1e-12 * sample.extent())
+            eps = 1e-6
+            numeric = np.column_stack([(chain.foot(q + eps * e) - chain.foot(q - eps * e)) / (2 * eps)
+                                       for e in np.eye(len(q))])
+            np.testing.assert_allclose(jac, numeric, rtol=0, atol=1e-7 * np.abs(numeric).max())
+
+
 def test_tripod_needs_six_named_legs(sample):
     import copy
     legless = copy.deepcopy(sample)

@@ -1,6 +1,7 @@
 """The runner's two loops log the same run: an open-loop plan handed to the engine a
 block at a time (MuJoCo: raw arrays decoded in the log process) and a controller
-called every step with the observation."""
+called every step with the observation; and the log written beside the run is the log
+written in its process."""
 
 import numpy as np
 import pytest
@@ -23,15 +24,13 @@ class StepByStep(Replay):
         return None
 
 
-def _run(engine, controller, out):
+def _run(engine, controller, out, beside=True):
     return simulate(RunConfig(str(SDF), str(out), controller, engine=engine, units="mm-g", allow_outside_paths=True,
-                              scene=Scene("treadmill"), duration=0.06, flush_interval=0.025, progress=False))
+                              scene=Scene("treadmill"), duration=0.06, flush_interval=0.025, progress=False,
+                              log_beside=beside))
 
 
-@pytest.mark.parametrize("engine", ["mujoco", "pybullet"])
-def test_planned_and_stepped_replays_log_the_same(engine, tmp_path):
-    a = _run(engine, Replay(ANGLES), tmp_path / "plan.h5")
-    b = _run(engine, StepByStep(ANGLES), tmp_path / "step.h5")
+def _same_logs(a, b):
     assert a.status == b.status == "finished" and a.steps == b.steps == 120
     la, lb = read_log(a.out), read_log(b.out)
     assert la.n_steps == lb.n_steps == 121
@@ -43,6 +42,20 @@ def test_planned_and_stepped_replays_log_the_same(engine, tmp_path):
         np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-15, equal_nan=True, err_msg=key)
     touching = np.abs(la.data["contacts/normal_force"]).sum() > 0
     assert touching
+    return la, lb
+
+
+@pytest.mark.parametrize("engine", ["mujoco", "pybullet"])
+def test_planned_and_stepped_replays_log_the_same(engine, tmp_path):
+    _same_logs(_run(engine, Replay(ANGLES), tmp_path / "plan.h5"), _run(engine, StepByStep(ANGLES), tmp_path / "step.h5"))
+
+
+@pytest.mark.parametrize("engine", ["mujoco", "pybullet"])
+def test_the_log_written_in_the_runs_process_is_the_log_written_beside_it(engine, tmp_path):
+    la, lb = _same_logs(_run(engine, Replay(ANGLES), tmp_path / "beside.h5"),
+                        _run(engine, Replay(ANGLES), tmp_path / "inline.h5", beside=False))
+    assert {k: v for k, v in la.attrs.items() if k != "model_file"} == \
+        {k: v for k, v in lb.attrs.items() if k != "model_file"}
 
 
 @pytest.mark.parametrize("block", [1, 7, 50, 500])

@@ -98,11 +98,14 @@ def _damped_pinv(jac: np.ndarray, damping: float = DAMPING) -> np.ndarray:
     return jac.T @ np.linalg.inv(jac @ jac.T + lam ** 2 * np.eye(jac.shape[0]))
 
 
-def _rotate(p: np.ndarray, axis: np.ndarray, centre: np.ndarray, angle: float) -> np.ndarray:
-    k = axis
-    v = p - centre
+def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rodrigues: the rotation by `angle` about the unit `axis`."""
+    x, y, z = axis
     c, s = np.cos(angle), np.sin(angle)
-    return centre + v * c + np.cross(k, v) * s + k * (k @ v) * (1 - c)
+    t = 1.0 - c
+    return np.array([[c + x * x * t, x * y * t - z * s, x * z * t + y * s],
+                     [y * x * t + z * s, c + y * y * t, y * z * t - x * s],
+                     [z * x * t - y * s, z * y * t + x * s, c + z * z * t]])
 
 
 @dataclass
@@ -135,19 +138,30 @@ class _Leg:
         axes = np.array(axes)
         return cls(dofs, axes / np.linalg.norm(axes, axis=1, keepdims=True), np.array(centres), foot)
 
-    def foot(self, q: np.ndarray) -> np.ndarray:
-        p = self.foot0
-        for k in reversed(range(len(self.dofs))):
-            p = _rotate(p, self.axes[k], self.centres[k], q[k])
-        return p
+    def pose(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The foot at posture `q` and its Jacobian ∂foot/∂q: every hinge turns about its
+        built axis and centre as moved by the hinges nearer the body (product of
+        exponentials in the world frame), so column k is a_k × (foot − c_k)."""
+        rot, shift = np.eye(3), np.zeros(3)
+        axes, centres = np.empty_like(self.axes), np.empty_like(self.centres)
+        for k in range(len(self.dofs)):
+            axes[k] = rot @ self.axes[k]
+            centres[k] = rot @ self.centres[k] + shift
+            turn = _rotation(axes[k], q[k])
+            rot, shift = turn @ rot, turn @ (shift - centres[k]) + centres[k]
+        foot = rot @ self.foot0 + shift
+        return foot, np.cross(axes, foot - centres).T
 
-    def jacobian(self, q: np.ndarray, eps: float = 1e-6) -> np.ndarray:
-        p = self.foot(q)
-        return np.column_stack([(self.foot(q + eps * e) - p) / eps for e in np.eye(len(q))])
+    def foot(self, q: np.ndarray) -> np.ndarray:
+        return self.pose(q)[0]
+
+    def jacobian(self, q: np.ndarray) -> np.ndarray:
+        return self.pose(q)[1]
 
     def reach(self, target: np.ndarray, iterations: int = 20) -> np.ndarray:
         """The smallest posture change (Gauss-Newton on J⁺) that puts the foot at `target`."""
         q = np.zeros(len(self.dofs))
         for _ in range(iterations):
-            q = q + _damped_pinv(self.jacobian(q)) @ (target - self.foot(q))
+            foot, jac = self.pose(q)
+            q = q + _damped_pinv(jac) @ (target - foot)
         return q
