@@ -5,11 +5,13 @@
    does; MuJoCo, flat ground) with 2 local workers, 1, then 2 again: the
    evaluations per second of the generation loop, their ratio (2 workers: the mean of
    both runs), and whether the three gave identical evaluations.
+   With --baseline COMMIT, the same generations at that commit (its tree imported in a
+   child process of this interpreter), 1 worker and 2, between this commit's runs.
 2. NeuroMechFly on the treadmill in MuJoCo with the tripod network fitted to its legs:
    one generation of 16 one-second evaluations on 2 workers, its wall time.
 
     .venv/bin/python bench/bench_optimize.py [--population 8] [--duration 0.5] [--nmf-population 16]
-                                             [--nmf-duration 1.0] [--no-nmf]
+                                             [--nmf-duration 1.0] [--no-nmf] [--baseline COMMIT]
 """
 
 from __future__ import annotations
@@ -26,6 +28,8 @@ from pathlib import Path
 
 from scan2sim.headless.optimize import Settings, optimize
 from scan2sim.headless.optimize_space import default_space
+
+from commit_tree import commit_env
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "neuromechfly"
 SDF = DATA / "sdf" / "neuromechfly_noLimits.sdf"
@@ -44,6 +48,29 @@ def one_generation(s: Settings) -> tuple[float, float, list[dict]]:
     with open(Path(s.out) / "history.csv") as f:
         rate = float(next(csv.DictReader(f))["evaluations_per_s"])
     return rate, total, _evaluations(Path(s.out))
+
+
+BASELINE_SCRIPT = """
+import csv, sys
+from pathlib import Path
+from scan2sim.headless.optimize import Settings, optimize
+from scan2sim.headless.optimize_space import default_space
+xml, out, population, duration = sys.argv[1], Path(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4])
+for workers in (1, 2):
+    optimize(Settings(xml, str(out), generations=0, population=population, duration=duration, workers=workers,
+                      progress=False), default_space(), force=True)
+    with open(out / "history.csv") as f:
+        print(workers, float(next(csv.DictReader(f))["evaluations_per_s"]))
+"""
+
+
+def baseline_rates(commit: str, xml: Path, population: int, duration: float, tmp: Path) -> dict[int, float]:
+    """Evaluations per second of one generation at `commit`, by number of workers."""
+    import subprocess
+    out = subprocess.run([sys.executable, "-c", BASELINE_SCRIPT, str(xml), str(tmp / "base-opt"), str(population),
+                          str(duration)], check=True, capture_output=True, text=True, env=commit_env(commit, tmp),
+                         cwd=tmp)
+    return {int(w): float(r) for w, r in (line.split() for line in out.stdout.strip().splitlines()[-2:])}
 
 
 def demo_insect(root: Path) -> Path:
@@ -73,6 +100,7 @@ def main() -> int:
     p.add_argument("--nmf-population", type=int, default=16)
     p.add_argument("--nmf-duration", type=float, default=1.0)
     p.add_argument("--no-nmf", action="store_true")
+    p.add_argument("--baseline", metavar="COMMIT", help="also time one generation at this commit")
     a = p.parse_args()
     print(f"cores: {os.cpu_count()}, load before: {os.getloadavg()[0]:.2f}")
     with tempfile.TemporaryDirectory() as tmp:
@@ -85,10 +113,16 @@ def main() -> int:
             rate, total, _ = results[label]
             print(f"synthetic insect, {a.population} evaluations of {a.duration} s, {label}: {rate:.3f} eval/s "
                   f"(whole call {total:.1f} s)", flush=True)
+            if a.baseline and label == "1 worker":
+                base = baseline_rates(a.baseline, xml, a.population, a.duration, Path(tmp))
+                print(f"  {a.baseline}: 1 worker {base[1]:.3f} eval/s, 2 workers {base[2]:.3f} eval/s "
+                      f"(speed-up of 2 workers there {base[2] / base[1]:.2f}x)", flush=True)
         two = (results["2 workers (first)"][0] + results["2 workers (last)"][0]) / 2
         one = results["1 worker"][0]
         same = all(r[2] == results["1 worker"][2] for r in results.values())
         print(f"speed-up of 2 workers: {two / one:.2f}x; identical evaluations: {same}")
+        if a.baseline:
+            print(f"this commit against {a.baseline}: 1 worker {one / base[1]:.2f}x, 2 workers {two / base[2]:.2f}x")
         if not a.no_nmf and SDF.exists():
             s = Settings(str(SDF), str(Path(tmp) / "nmf"), generations=0, population=a.nmf_population,
                          duration=a.nmf_duration, scene="treadmill", engine="mujoco", units="mm-g",

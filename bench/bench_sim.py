@@ -42,6 +42,8 @@ from scan2sim.headless.scene import Physics, Scene
 from scan2sim.headless.source import open_source
 from scan2sim.headless.sweep import sweep
 
+from commit_tree import commit_env
+
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "neuromechfly"
 SDF = DATA / "sdf" / "neuromechfly_noLimits.sdf"
 ANGLES = DATA / "walking_fly1_joint_angles.csv"
@@ -224,23 +226,12 @@ print(steps / r.wall_time)
 
 
 def baseline_steps_per_s(commit: str, steps: int, tmp: Path) -> float:
-    """The tethered replay's runner steps/s at another commit of this repository (its tree
-    from `git archive`, imported as scan2sim in a child process of this interpreter)."""
+    """The tethered replay's runner steps/s at another commit of this repository (imported
+    as scan2sim in a child process of this interpreter)."""
     import subprocess
-    repo = Path(__file__).resolve().parents[1]
-    tree, root = tmp / f"tree-{commit}", tmp / f"root-{commit}"
-    if not tree.exists():
-        tree.mkdir()
-        archive = subprocess.run(["git", "-C", str(repo), "archive", commit], check=True, capture_output=True).stdout
-        subprocess.run(["tar", "-x", "-C", str(tree)], input=archive, check=True)
-        (root / "scan2sim").mkdir(parents=True)
-        for f in (tree / "scan2sim").iterdir():
-            (root / "scan2sim" / f.name).symlink_to(f)
-        for sub in ("exporters", "mesh_pipeline", "headless", "blender_addon"):
-            (root / "scan2sim" / sub).symlink_to(tree / sub)
-    env = {**os.environ, "PYTHONPATH": str(root), "SCAN2SIM_CACHE": str(tmp / f"cache-{commit}")}
     out = subprocess.run([sys.executable, "-c", BASELINE_SCRIPT, str(steps), str(SDF), str(tmp / "base.h5"),
-                          str(ANGLES)], check=True, capture_output=True, text=True, env=env, cwd=tmp)
+                          str(ANGLES)], check=True, capture_output=True, text=True, env=commit_env(commit, tmp),
+                         cwd=tmp)
     return float(out.stdout.strip().splitlines()[-1])
 
 

@@ -208,6 +208,11 @@ def optimize_run(a) -> int:
         print(f"fastest: {fastest['speed_m_s']:.4g} m/s, stability {fastest['stability_m']:.4g} m; replay with\n"
               f"  scan2sim simulate {a.model} --oscillators {a.out}/{fastest['solution']} --scene {a.scene} "
               f"--duration {a.duration} --out run.h5")
+        better, base = summary["chosen"].get("fastest_as_stable"), summary["baseline"]
+        if better and base and base["speed_m_s"] > 0:
+            print(f"fastest at least as stable as the starting network: {better['speed_m_s']:.4g} m/s "
+                  f"({better['speed_m_s'] / base['speed_m_s']:.2f}x its {base['speed_m_s']:.4g} m/s), stability "
+                  f"{better['stability_m']:.4g} m: {a.out}/{better['solution']}")
     else:
         print("no feasible solution was found; see evaluations.csv for why each run failed", file=sys.stderr)
     return 0 if fastest else 1

@@ -409,14 +409,12 @@ def _finish(state: _State, s: Settings, space: Space, body: Body, out: Path) -> 
                        **{p.name: r[p.name] for p in space.parameters}})
     keys = ["solution", "generation", "index", *(SCORE_COLUMNS[o] for o in space.objectives), *space.names]
     write_csv(out / "pareto.csv", pareto, keys)
-    chosen = {}
-    if rows:
-        for label, col in (("fastest", "speed_m_s"), ("most_stable", "stability_m")):
-            n = max(range(len(rows)), key=lambda n: (rows[n][col], -n))
-            shutil.copyfile(solutions / f"pareto_{n:03d}.yaml", solutions / f"{label}.yaml")
-            chosen[label] = {"solution": f"solutions/{label}.yaml", "speed_m_s": rows[n]["speed_m_s"],
-                             "stability_m": rows[n]["stability_m"]}
     baseline = state.evaluations[0] if state.baseline else None
+    chosen = {}
+    for label, n in _chosen(rows, baseline).items():
+        shutil.copyfile(solutions / f"pareto_{n:03d}.yaml", solutions / f"{label}.yaml")
+        chosen[label] = {"solution": f"solutions/{label}.yaml", "speed_m_s": rows[n]["speed_m_s"],
+                         "stability_m": rows[n]["stability_m"]}
     from .plots import plot_convergence, plot_pareto
     (out / "plots").mkdir(exist_ok=True)
     plot_pareto(out / "plots" / "pareto.png", state.evaluations, rows, baseline)
@@ -431,6 +429,20 @@ def _finish(state: _State, s: Settings, space: Space, body: Body, out: Path) -> 
     tmp.write_text(json.dumps(summary, indent=2))
     tmp.replace(out / "summary.json")
     return summary
+
+
+def _chosen(rows: list[dict], baseline: dict | None) -> dict[str, int]:
+    """Pareto rows worth a file of their own: the fastest, the most stable, and the fastest
+    at least as stable as the baseline (the search's starting network), which dominates it."""
+    if not rows:
+        return {}
+    out = {label: max(range(len(rows)), key=lambda n: (rows[n][col], -n))
+           for label, col in (("fastest", "speed_m_s"), ("most_stable", "stability_m"))}
+    if baseline is not None and baseline["status"] == "finished":
+        stable = [n for n, r in enumerate(rows) if r["stability_m"] >= baseline["stability_m"]]
+        if stable:
+            out["fastest_as_stable"] = max(stable, key=lambda n: (rows[n]["speed_m_s"], -n))
+    return out
 
 
 def _write_network(path: Path, network: dict, row: dict) -> None:

@@ -22,6 +22,19 @@ def sample(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
+def insect(tmp_path_factory):
+    """The README demo's synthetic insect, through the command line: sample -> mesh -> build."""
+    from scan2sim.cli import main
+    root = tmp_path_factory.mktemp("demo")
+    s, parts, model = root / "s", root / "parts", root / "model"
+    mesh = ["--threshold", "115", "--second-threshold", "85", "--second-box", "92:99,34:167,10:128"]
+    assert main(["sample", "--out", str(s)]) == 0
+    assert main(["mesh", str(s / "scan"), *mesh, "--labels", str(s / "labels.npz"), "--out", str(parts)]) == 0
+    assert main(["build", str(parts), "--rig", str(s / "rig.yaml"), "--out", str(model)]) == 0
+    return model
+
+
+@pytest.fixture(scope="session")
 def nmf_model():
     if not NMF_SDF.exists():
         pytest.skip(f"NeuroMechFly data not found at {NMF}")

@@ -14,19 +14,6 @@ from scan2sim.headless.controllers.tripod import _Leg, tripod_network_for
 from scan2sim.headless.legs import leg_tips
 from scan2sim.exporters.runlog import read_log
 
-MESH = ["--threshold", "115", "--second-threshold", "85", "--second-box", "92:99,34:167,10:128"]
-
-
-@pytest.fixture(scope="module")
-def insect(tmp_path_factory):
-    """The whole chain of the demo, through the command line."""
-    root = tmp_path_factory.mktemp("demo")
-    s, parts, model = root / "s", root / "parts", root / "model"
-    assert main(["sample", "--out", str(s)]) == 0
-    assert main(["mesh", str(s / "scan"), *MESH, "--labels", str(s / "labels.npz"), "--out", str(parts)]) == 0
-    assert main(["build", str(parts), "--rig", str(s / "rig.yaml"), "--out", str(model)]) == 0
-    return model
-
 
 def test_tripod_network_moves_each_foot_on_a_forward_stroke(sample):
     """Pure kinematics on the exporters' sample insect: every foot of the network's
