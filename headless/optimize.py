@@ -111,7 +111,10 @@ def evaluate(job: dict) -> dict:
     from .objectives import scores
     from .runner import simulate
     out = Path(job["run"]["out"])
-    out.parent.mkdir(parents=True, exist_ok=True)
+    # The run's own folder in DIR/runs: what a killed run left there (a finished log not yet
+    # scored, a partial one) is this evaluation's, redone now.
+    shutil.rmtree(out.parent, ignore_errors=True)
+    out.parent.mkdir(parents=True)
     t0 = time.perf_counter()
     row = {"status": "finished", "message": ""}
     try:

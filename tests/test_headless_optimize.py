@@ -150,12 +150,11 @@ def test_killed_in_generation_3_and_resumed_gives_the_same_front(uninterrupted, 
            *TINY]
     proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
+        # Killed once an evaluation of generation 3 has started (its run folder exists while it runs).
         deadline = time.time() + 300
-        while not (out / "checkpoints" / "gen_0002.pkl").exists():
+        while not ((out / "runs").is_dir() and any((out / "runs").glob("gen0003_*"))):
             assert proc.poll() is None and time.time() < deadline, "the run ended before generation 3"
-            time.sleep(0.05)
-        time.sleep(0.3)  # into generation 3's evaluations
-        assert proc.poll() is None
+            time.sleep(0.002)
     finally:
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
@@ -192,6 +191,22 @@ def test_a_failed_evaluation_is_a_penalised_row_not_an_exception(insect_xml, tmp
     assert not (tmp_path / "r").exists()
     f, g = _objectives(default_space(), row, Body(sample, sample.extent(), sample.total_mass(), {}))
     assert (g == FAILED).all() and np.isfinite(f).all()
+
+
+def test_an_evaluation_redoes_what_a_killed_run_left_in_its_folder(insect_xml, tmp_path, sample):
+    """A run killed after an evaluation's log was written but before it was scored (and
+    removed) leaves the log; resuming evaluates the same point into the same folder."""
+    from scan2sim.headless.optimize import evaluate
+    net = tripod_network_for(sample)
+    run = {"model": str(insect_xml), "out": str(tmp_path / "r" / "run.h5"), "duration": 0.04, "progress": False,
+           "controller": {"kind": "oscillators", "network": net}}
+    job = {"run": run, "limits": {}, "driven": [m["dof"] for m in net["muscles"]], "keep_log": True}
+    first = evaluate(job)
+    (tmp_path / "r" / "run.h5.partial-x.h5").write_bytes(b"")  # and a stage it left
+    again = evaluate(job)
+    assert first["status"] == again["status"] == "finished", again["message"]
+    assert {k: v for k, v in first.items() if k != "wall_s"} == {k: v for k, v in again.items() if k != "wall_s"}
+    assert sorted(p.name for p in (tmp_path / "r").iterdir()) == ["run.h5"]
 
 
 def test_no_feasible_solution_still_writes_the_tables(insect_xml, tmp_path, capsys):
