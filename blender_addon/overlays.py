@@ -15,6 +15,8 @@ import bpy
 import numpy as np
 from bpy.app.handlers import persistent
 
+from .keys import set_keys, set_vector_keys
+
 RGBA = tuple[float, float, float, float]
 GRAVITY = 9.81
 LIFT = 0.004
@@ -127,7 +129,6 @@ def _material(name: str, rgba) -> bpy.types.Material:
 
 def key_color(material, frames, colors: np.ndarray) -> None:
     """Keyframe a material's colour per frame (constant between frames)."""
-    from .replay import set_vector_keys
     set_vector_keys(material, "diffuse_color", frames, colors, interpolation="CONSTANT")
     bsdf = _bsdf(material)
     if bsdf is not None:
@@ -253,14 +254,12 @@ def build(scene, log, tl, collection, options: OverlayOptions, length: float, gr
 
 
 def _key_hidden(ob, frames, hidden: np.ndarray):
-    from .replay import set_keys
     set_keys(ob, "hide_render", frames, hidden.astype(float), interpolation="CONSTANT")
     set_keys(ob, "hide_viewport", frames, hidden.astype(float), interpolation="CONSTANT")
 
 
 def _arrow(ctx: _Ctx, name: str, rgba, points: np.ndarray, forces: np.ndarray) -> list:
     """One arrow (shaft + head) from `points` along `forces` (per frame); hidden below the threshold."""
-    from .replay import set_vector_keys
     st = ctx.options.arrows
     scale = st.scale if st.scale is not None else ctx.arrow_scale
     width = st.width if st.width is not None else 0.012 * ctx.length
@@ -348,7 +347,6 @@ def force_arrows(ctx: _Ctx, groups: dict[str, list[str]] | None = None) -> list:
 
 
 def centre_of_mass(ctx: _Ctx) -> list:
-    from .replay import set_keys, set_vector_keys
     st = ctx.options.com
     size = st.size if st.size is not None else 0.03 * ctx.length
     fr, com = ctx.tl.frames, ctx.tl.com
@@ -441,7 +439,6 @@ def stance_feet(ctx: _Ctx, groups: dict[str, list[str]]) -> list[np.ndarray]:
 
 def support_polygon(ctx: _Ctx, groups: dict[str, list[str]] | None) -> list:
     """The convex hull of the stance feet on the ground, green while the CoM projects inside it."""
-    from .replay import set_vector_keys
     st = ctx.options.support
     if groups is None:
         groups = {n: [n] for n in ctx.log.link_names}

@@ -16,7 +16,6 @@ import numpy as np
 from lxml import etree
 
 from .checks import principal_moments
-from .files import write_xml_model
 from .meta import Meta, extras_for, joint_groups
 from .mjcf_read import EXTRAS_TEXT, META_TEXT, MUSCLE_RANGE, read_mjcf
 from . import mjcf_muscles
@@ -25,6 +24,7 @@ from .model import (WORLD, Box, Capsule, Collision, Cylinder, Joint, Link, Mater
                     Sphere, Visual)
 from .transforms import Pose
 from .units import SI, Units, gravity
+from .xmlwrite import write_xml_model
 
 __all__ = ["write_mjcf", "read_mjcf", "mjcf_tree"]
 

@@ -15,7 +15,7 @@ import numpy as np
 from lxml import etree
 
 from .chains import DOF_TYPES, FlatJoint, FlatLink, expand, fold, mark_dummies, merge_massless_fixed, merged_note
-from .files import relative_meshes, resolve_mesh_uri, write_xml_model
+from .files import relative_meshes, resolve_mesh_uri
 from .meta import NAMESPACE, Meta, extras_for, joint_groups
 from .model import (WORLD, Box, Capsule, Collision, Cylinder, Dof, Inertial, Material, Mesh, Model, ModelError,
                     Sphere, Visual)
@@ -24,6 +24,7 @@ from .transforms import IDENTITY, Pose
 from .units import SI, Units, from_units
 from .xmlsafe import FileReader, local, parse_numbers, parse_xml
 from .xmlnum import element as _sub, number as _num, vector as _vec
+from .xmlwrite import write_xml_model
 
 SDF_VERSION = "1.8"
 UNLIMITED = 1e16

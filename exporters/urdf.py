@@ -17,7 +17,7 @@ import numpy as np
 from lxml import etree
 
 from .chains import DOF_TYPES, FlatJoint, FlatLink, expand, fold, mark_dummies, merge_massless_fixed, merged_note
-from .files import relative_meshes, resolve_mesh_uri, write_xml_model
+from .files import relative_meshes, resolve_mesh_uri
 from .meta import NAMESPACE, Meta, extras_for, joint_groups
 from .model import (WORLD, Box, Capsule, Collision, Cylinder, Dof, Inertial, Material, Mesh, Model, ModelError,
                     Sphere, Visual)
@@ -26,6 +26,7 @@ from .transforms import Pose
 from .units import SI, Units, from_units
 from .xmlsafe import FileReader, local, parse_numbers, parse_xml
 from .xmlnum import element as _sub, number as _num, vector as _vec
+from .xmlwrite import write_xml_model
 
 UNSET = 1e16
 """Written where URDF demands a number the Model does not have (effort and velocity

@@ -8,7 +8,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from .analyze import fictive_path, gait, stability
+from .gait import fictive_path, gait, stability
 from .legs import tarsal_links
 from scan2sim.exporters.runlog import RunLog
 

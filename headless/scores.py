@@ -26,7 +26,7 @@ from scipy.stats import spearmanr
 
 from scan2sim.errors import UserError
 
-from .analyze import gait, leg_forces
+from .gait import gait, leg_forces
 from .legs import LEGS
 from scan2sim.exporters.runlog import RunLog
 

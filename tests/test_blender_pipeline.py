@@ -194,7 +194,7 @@ def test_import_scan_runs_the_mesh_pipeline_and_imports_its_parts(empty, tmp_pat
 
 
 def keyed_frames(arm, bone: str, channel: str = "location") -> np.ndarray:
-    from scan2sim.blender_addon.replay import fcurves
+    from scan2sim.blender_addon.keys import fcurves
     path = f'pose.bones["{bone}"].{channel}'
     curves = [c for c in fcurves(arm) if c.data_path == path]
     assert curves, f"no keyframes on {path}"

@@ -9,8 +9,8 @@ import yaml
 from scan2sim.cli import main
 from scan2sim.errors import UserError
 from scan2sim.exporters.formats import read_model
-from scan2sim.headless.controllers.oscillators import TRIPOD, Oscillators
-from scan2sim.headless.controllers.tripod import _Leg, tripod_network_for
+from scan2sim.headless.controllers.oscillators import Oscillators
+from scan2sim.headless.controllers.tripod import TRIPOD, _Leg, tripod_network_for
 from scan2sim.headless.legs import leg_tips
 from scan2sim.exporters.runlog import read_log
 

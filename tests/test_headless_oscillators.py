@@ -9,7 +9,8 @@ import yaml
 from conftest import NMF
 from scan2sim.errors import UserError
 from scan2sim.headless.analyze import analyze
-from scan2sim.headless.controllers.oscillators import Oscillators, tripod_from_replay
+from scan2sim.headless.controllers.oscillators import Oscillators
+from scan2sim.headless.controllers.tripod import tripod_from_replay
 from scan2sim.exporters.runlog import read_log
 from scan2sim.headless.runner import RunConfig, simulate
 from scan2sim.headless.scene import Scene

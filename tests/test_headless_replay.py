@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from conftest import NMF
-from scan2sim.headless.analyze import analyze, gait
+from scan2sim.headless.analyze import analyze
+from scan2sim.headless.gait import gait
 from scan2sim.headless.controllers.replay import Replay
 from scan2sim.exporters.runlog import read_log
 from scan2sim.headless.runner import RunConfig, simulate

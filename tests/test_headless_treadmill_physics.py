@@ -9,7 +9,7 @@ import pytest
 
 from conftest import NMF
 from scan2sim.cli import main
-from scan2sim.headless.analyze import gait
+from scan2sim.headless.gait import gait
 from scan2sim.headless.controllers.replay import Replay
 from scan2sim.exporters.runlog import read_log
 from scan2sim.headless.runner import RunConfig, simulate

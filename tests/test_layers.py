@@ -1,5 +1,6 @@
 """The layer rules of docs/architecture.md, read from that page's table and checked
-against every import (absolute and relative) of every module."""
+against every import (absolute and relative) of every module; and no import loops
+between modules, counting the imports inside functions."""
 
 import ast
 from pathlib import Path
@@ -91,6 +92,70 @@ def test_the_checker_sees_a_violation(tmp_path, monkeypatch):
                                       "headless/engines/y.py imports scan2sim.headless.render",
                                       "headless/engines/y.py imports scan2sim.headless.render.job",
                                       "headless/engines/z.py imports scan2sim.headless.render"]
+
+
+def module_of(path: Path) -> str:
+    package = package_of(path)
+    return package if path.name == "__init__.py" else f"{package}.{path.stem}"
+
+
+def import_graph() -> dict[str, set[str]]:
+    """module -> the modules of this repository it imports, anywhere in its code (its own
+    packages aside: Python imports them before it, whatever it says)."""
+    paths = [p for folder in PACKAGE for p in (ROOT / folder).rglob("*.py")]
+    modules = {module_of(p): p for p in paths}
+    return {m: {n for n in imports_of(p) if n in modules and n != m and not m.startswith(n + ".")}
+            for m, p in modules.items()}
+
+
+def loops(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected groups of more than one module (Tarjan, without recursion)."""
+    index, low, stack, on, out, counter = {}, {}, [], set(), [], [0]
+    for start in sorted(graph):
+        if start in index:
+            continue
+        work = [(start, iter(sorted(graph[start])))]
+        index[start] = low[start] = counter[0]
+        counter[0] += 1
+        stack.append(start)
+        on.add(start)
+        while work:
+            node, edges = work[-1]
+            for nxt in edges:
+                if nxt not in index:
+                    index[nxt] = low[nxt] = counter[0]
+                    counter[0] += 1
+                    stack.append(nxt)
+                    on.add(nxt)
+                    work.append((nxt, iter(sorted(graph[nxt]))))
+                    break
+                if nxt in on:
+                    low[node] = min(low[node], index[nxt])
+            else:
+                work.pop()
+                if work:
+                    low[work[-1][0]] = min(low[work[-1][0]], low[node])
+                if low[node] == index[node]:
+                    group = []
+                    while True:
+                        m = stack.pop()
+                        on.discard(m)
+                        group.append(m)
+                        if m == node:
+                            break
+                    if len(group) > 1:
+                        out.append(sorted(group))
+    return out
+
+
+def test_no_import_loops():
+    assert loops(import_graph()) == []
+
+
+def test_the_loop_finder_sees_a_loop_through_a_lazy_import():
+    graph = {"p.a": {"p.b"}, "p.b": {"p.c"}, "p.c": {"p.a"}, "p.d": {"p.a"}, "p.e": set()}
+    assert loops(graph) == [["p.a", "p.b", "p.c"]]
+    assert loops({"p.a": {"p.b"}, "p.b": set()}) == []
 
 
 def test_one_namespace_in_site_packages():

@@ -22,10 +22,8 @@ import numpy as np
 from scan2sim.errors import UserError
 from scan2sim.inputs import read_yaml
 
-from ..legs import LEGS
 from .base import DEFAULT_MAX_TORQUE, Action, Controller
 
-TRIPOD = {"LF": 0.0, "RM": 0.0, "LH": 0.0, "RF": np.pi, "LM": np.pi, "RH": np.pi}
 BUILTIN = ("tripod",)
 """Networks built from the model's legs when the run starts (tripod.tripod_network_for)."""
 
@@ -190,47 +188,3 @@ class Oscillators(Controller):
     def describe(self):
         return {"kind": self.kind, "network": str(self.path) if self.path else self.builtin, "oscillators": self.names,
                 "muscle_dofs": [m.dof for m in self.muscles], "spec": self.spec}
-
-
-def _leg_of(dof: str) -> str | None:
-    return next((leg for leg in LEGS if leg in dof), None)
-
-
-def tripod_from_replay(table: str | Path, frequency: float | None = None, stiffness: float = 0.4,
-                       damping: float = -0.9, coupling: float = 20.0, dofs: list[str] | None = None) -> dict:
-    """A tripod network whose muscles reproduce, joint by joint, the mean posture and the
-    first harmonic of a recorded walk (amplitude and phase relative to the leg's own
-    oscillator); the legs are coupled in the tripod pattern. `stiffness`, `damping` are
-    the inertia-scaled Ekeberg gains (β(M_F+M_E+γ) and δ)."""
-    from .replay import read_table
-    times, cols = read_table(table)
-    dt = float(np.median(np.diff(times))) if times is not None else 5e-4
-    names = [n for n in (dofs or cols) if _leg_of(n)]
-    q = np.column_stack([cols[n] for n in names])
-    mean = q.mean(0)
-    x = q - mean
-    if frequency is None:
-        spectrum = (np.abs(np.fft.rfft(x, axis=0)) ** 2).sum(1)
-        freqs = np.fft.rfftfreq(len(x), dt)
-        band = (freqs > 3) & (freqs < 30)
-        frequency = float(freqs[band][np.argmax(spectrum[band])])
-    t = np.arange(len(x)) * dt
-    phasor = (x * np.exp(-2j * np.pi * frequency * t)[:, None]).mean(0) * 2
-    amp, phase = np.abs(phasor), np.angle(phasor)
-    gamma = 1.0
-    beta = stiffness / (1.0 + gamma)
-    oscillators, muscles = {}, []
-    for leg in LEGS:
-        members = [k for k, n in enumerate(names) if _leg_of(n) == leg]
-        if not members:
-            continue
-        ref = max(members, key=lambda k: amp[k])
-        oscillators[leg] = {"frequency": frequency, "amplitude": 1.0, "phase": float(TRIPOD[leg])}
-        for k in members:
-            muscles.append({"dof": names[k], "oscillator": leg, "alpha": float(stiffness * amp[k]),
-                            "beta": float(beta), "gamma": gamma, "delta": float(damping), "rest": float(mean[k]),
-                            "phase": float(phase[k] - phase[ref]), "scale": "inertia"})
-    couplings = [{"from": a, "to": b, "weight": coupling, "bias": float(TRIPOD[a] - TRIPOD[b])}
-                 for a in oscillators for b in oscillators if a != b]
-    return {"frequency": frequency, "convergence": 20.0, "oscillators": oscillators, "couplings": couplings,
-            "muscles": muscles}
