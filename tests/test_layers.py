@@ -1,8 +1,10 @@
 """The layer rules of docs/architecture.md, read from that page's table and checked
-against every import (absolute and relative) of every module; and no import loops
-between modules, counting the imports inside functions."""
+against every import (absolute and relative) of every module; no import loops
+between modules, counting the imports inside functions; and the page's data-flow
+picture, each arrow checked against the code."""
 
 import ast
+import re
 from pathlib import Path
 
 import pytest
@@ -156,6 +158,84 @@ def test_the_loop_finder_sees_a_loop_through_a_lazy_import():
     graph = {"p.a": {"p.b"}, "p.b": {"p.c"}, "p.c": {"p.a"}, "p.d": {"p.a"}, "p.e": set()}
     assert loops(graph) == [["p.a", "p.b", "p.c"]]
     assert loops({"p.a": {"p.b"}, "p.b": set()}) == []
+
+
+_NODE = r'(\w+)(?:\[/"([^"]*)"/\]|\["([^"]*)"\])?'
+_EDGE = re.compile(rf'^\s*{_NODE}\s*-->\|"(\w+) \(([\w.]+)\)"\|\s*{_NODE}\s*$')
+
+
+def flow_arrows(text: str) -> list[tuple[str, str, str, str]]:
+    """(tail, type, module, head) of every arrow of the picture between the flow markers;
+    a code box's name is its module (the label's first word), a file's is ''."""
+    picture = text.split("<!-- flow -->", 1)[1].split("<!-- /flow -->", 1)[0]
+    names, edges = {}, []
+    for line in picture.splitlines():
+        m = _EDGE.match(line)
+        if not m:
+            assert not line.strip().startswith(tuple("abcdefghijklmnopqrstuvwxyz")) or "-->" not in line, \
+                f"an arrow the checker cannot read: {line.strip()}"
+            continue
+        tail, tail_file, tail_code, kind, module, head, head_file, head_code = m.groups()
+        for node, file_label, code_label in ((tail, tail_file, tail_code), (head, head_file, head_code)):
+            if file_label is not None:
+                names[node] = ""
+            elif code_label is not None:
+                names[node] = "scan2sim." + re.split(r"[\s:]", code_label, maxsplit=1)[0]
+        edges.append((tail, kind, module, head))
+    return [(names[t], kind, "scan2sim." + module, names[h]) for t, kind, module, h in edges]
+
+
+def module_file(module: str) -> Path:
+    parts = module.split(".")[1:]
+    base = ROOT.joinpath(*parts)
+    return base / "__init__.py" if base.is_dir() else base.with_suffix(".py")
+
+
+def _defines(module: str, name: str) -> bool:
+    tree = ast.parse(module_file(module).read_text())
+    for node in tree.body:
+        if isinstance(node, (ast.ClassDef, ast.FunctionDef)) and node.name == name:
+            return True
+        if isinstance(node, (ast.Assign, ast.AnnAssign)):
+            targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+            if any(isinstance(t, ast.Name) and t.id == name for t in targets):
+                return True
+    return False
+
+
+def flow_problems(arrows) -> list[str]:
+    out = []
+    for tail, kind, module, head in arrows:
+        arrow = f"{tail or 'a file'} -> {kind} ({module}) -> {head or 'a file'}"
+        if not module_file(module).is_file() or not _defines(module, kind):
+            out.append(f"{arrow}: {module} defines no {kind}")
+            continue
+        for end, role in ((tail, "tail"), (head, "head")):
+            if not end:
+                continue
+            if not module_file(end).is_file():
+                out.append(f"{arrow}: no module {end}")
+            elif end != module and not ({module, f"{module}.{kind}"} & imports_of(module_file(end))):
+                out.append(f"{arrow}: its {role} {end} does not import {module}")
+    return out
+
+
+def test_the_data_flow_picture_matches_the_code():
+    arrows = flow_arrows(DOC.read_text())
+    assert len(arrows) >= 10
+    assert flow_problems(arrows) == []
+
+
+def test_the_picture_checker_sees_a_wrong_arrow():
+    text = ("<!-- flow -->\n"
+            'a["mesh_pipeline.build"] -->|"Model (exporters.model)"| b["headless.runner"]\n'
+            'b -->|"Volume (exporters.model)"| f[/"file"/]\n'
+            "<!-- /flow -->")
+    assert flow_problems(flow_arrows(text)) == [
+        "scan2sim.mesh_pipeline.build -> Model (scan2sim.exporters.model) -> scan2sim.headless.runner: its head "
+        "scan2sim.headless.runner does not import scan2sim.exporters.model",
+        "scan2sim.headless.runner -> Volume (scan2sim.exporters.model) -> a file: scan2sim.exporters.model defines "
+        "no Volume"]
 
 
 def test_one_namespace_in_site_packages():

@@ -18,6 +18,7 @@ from scan2sim.blender_addon import overlays, props, replay
 from scan2sim.blender_addon.scene import build_scene
 from scan2sim.errors import UserError
 from scan2sim.exporters.formats import read_model
+from scan2sim.exporters.model import Model
 from scan2sim.exporters.units import units_named
 
 from . import scene as render_scene
@@ -73,7 +74,7 @@ def fresh_file() -> None:
         props.register()
 
 
-def _model(job: Job, log: replay.LogData):
+def _model(job: Job, log: replay.LogData) -> Model:
     if job.model:
         p = Path(job.model)
         if not p.exists():
