@@ -294,25 +294,6 @@ def print_error(name: str, a, b, spacing, samples: int) -> None:
           f"({samples} area samples each way), volume ratio {b.volume / a.volume:.4f}", flush=True)
 
 
-def touching_boxes(n: int = 18) -> "trimesh.Trimesh":
-    """n x n pairs of unit boxes touching along an edge or at a corner (non-manifold
-    edges and vertices), subdivided three times: about 500 k faces for n = 18."""
-    import trimesh
-    boxes = []
-    for i in range(n):
-        for j in range(n):
-            for dx, dz in ((0.0, 0.0), (1.0, 1.0 if (i + j) % 2 else 0.0)):
-                b = trimesh.creation.box((1.0, 1.0, 1.0))
-                b.apply_translation((3.0 * i + dx, 3.0 * j + dx, dz))
-                boxes.append(b)
-    m = trimesh.util.concatenate(boxes)
-    m.merge_vertices()
-    for _ in range(3):
-        v, f = trimesh.remesh.subdivide(m.vertices, m.faces)
-        m = trimesh.Trimesh(v, f, process=True)
-    return m
-
-
 def repair_bench() -> int:
     """Local repair against the previous route (pymeshfix on each open piece) on the
     500 k-face surface with non-manifold edges; Hausdorff in box edges / 8 (the mesh's edge)."""
@@ -320,6 +301,8 @@ def repair_bench() -> int:
 
     from scan2sim.mesh_pipeline.distance import sampled_distance
     from scan2sim.mesh_pipeline.repair import RepairReport, _fix_pieces, is_closed, repair
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from surfaces import touching_boxes
     mesh = touching_boxes()
     print(f"repair: {len(mesh.faces)} faces, watertight {mesh.is_watertight}", flush=True)
     done = RepairReport()

@@ -10,6 +10,7 @@ from scan2sim.cli import main
 from scan2sim.mesh_pipeline.binarize import BinarizeOptions, clean_mask, fill_holes
 from scan2sim.mesh_pipeline.distance import sampled_distance
 from scan2sim.mesh_pipeline.repair import RepairReport, is_closed, repair
+from surfaces import touching_boxes
 
 
 def _ball(shape, centre, r):
@@ -80,28 +81,8 @@ def test_help_states_the_risk_of_per_slice_filling(capsys):
     assert "slices" in text and "RISK" in text and "hollow" in text
 
 
-def touching_blobs(n: int = 18) -> trimesh.Trimesh:
-    """Many pairs of boxes that touch along an edge or at a corner (non-manifold
-    edges and vertices), subdivided to about 500 k faces."""
-    boxes = []
-    for i in range(n):
-        for j in range(n):
-            b = trimesh.creation.box((1.0, 1.0, 1.0))
-            b.apply_translation((3.0 * i, 3.0 * j, 0.0))
-            c = trimesh.creation.box((1.0, 1.0, 1.0))
-            # Alternate: along an edge, or at a corner.
-            c.apply_translation((3.0 * i + 1.0, 3.0 * j + 1.0, 1.0 if (i + j) % 2 else 0.0))
-            boxes += [b, c]
-    m = trimesh.util.concatenate(boxes)
-    m.merge_vertices()
-    for _ in range(3):
-        v, f = trimesh.remesh.subdivide(m.vertices, m.faces)
-        m = trimesh.Trimesh(v, f, process=True)
-    return m
-
-
 def test_local_repair_of_a_500k_face_surface_with_non_manifold_edges():
-    mesh = touching_blobs()
+    mesh = touching_boxes()
     assert len(mesh.faces) > 450_000 and not mesh.is_watertight
     report = RepairReport()
     fixed = repair(mesh, "blobs", report)

@@ -10,7 +10,7 @@ from scan2sim.cli import main
 from scan2sim.exporters.osim_read import read_osim
 from scan2sim.headless.moment_arms import curves
 
-from test_osim import MODELS, osim_path
+from test_osim import MODELS, opensim_pose, osim_path
 
 SAMPLES = 15
 
@@ -28,11 +28,7 @@ def opensim_curves(path, model):
         qs = np.linspace(lo, hi, SAMPLES)
         rows = {mu.name: ([], []) for mu in model.muscles}
         for q in qs:
-            for other in model.coordinates:
-                coords.get(other.name).setValue(state, other.default, False)
-            coords.get(d.name).setValue(state, float(q), False)
-            om.assemble(state)
-            om.realizePosition(state)
+            opensim_pose(om, state, model.coordinates, d.name, q)
             for mu in model.muscles:
                 m = om.getMuscles().get(mu.name)
                 rows[mu.name][0].append(m.getLength(state))

@@ -25,6 +25,16 @@ def osim_path(name: str) -> Path:
     return p
 
 
+def opensim_pose(om, state, coordinates, name: str, q: float) -> None:
+    """OpenSim's model `om` in `state` with every coordinate at its default and `name` at `q`."""
+    coords = om.getCoordinateSet()
+    for other in coordinates:
+        coords.get(other.name).setValue(state, other.default, False)
+    coords.get(name).setValue(state, float(q), False)
+    om.assemble(state)
+    om.realizePosition(state)
+
+
 @pytest.mark.parametrize("name", sorted(MODELS))
 def test_reads_valid_model(name):
     m = read_osim(osim_path(name))
@@ -104,12 +114,7 @@ def test_osim_round_trip_reread_by_opensim(name, tmp_path):
     for d in model.coordinates:
         for q in np.linspace(d.lower, d.upper, 5):
             for om, state in pair:
-                coords = om.getCoordinateSet()
-                for other in model.coordinates:
-                    coords.get(other.name).setValue(state, other.default, False)
-                coords.get(d.name).setValue(state, float(q), False)
-                om.assemble(state)
-                om.realizePosition(state)
+                opensim_pose(om, state, model.coordinates, d.name, q)
             for mu in model.muscles:
                 (a, sa), (b, sb) = pair
                 ra = a.getMuscles().get(mu.name).computeMomentArm(sa, a.getCoordinateSet().get(d.name))
