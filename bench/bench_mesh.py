@@ -145,7 +145,7 @@ def compare_surfaces(name, v1, f1, v2, f2, spacing) -> None:
     """Vertex set, faces, volume and Hausdorff of a surface against the one-call Lewiner one."""
     from scipy.spatial import cKDTree
 
-    from scan2sim.mesh_pipeline.decimate import surface_error
+    from scan2sim.mesh_pipeline.distance import exact_distance
     from scan2sim.mesh_pipeline.surface import to_trimesh
     u1 = np.unique(np.round(v1, 4), axis=0)
     d, idx = cKDTree(u1).query(v2, workers=-1)
@@ -160,7 +160,7 @@ def compare_surfaces(name, v1, f1, v2, f2, spacing) -> None:
             f"volume ratio {b.volume / a.volume:.6f}")
     if len(f1) < 2_000_000:
         # trimesh's closest point needs minutes and gigabytes on the full-scale surface.
-        err = surface_error(a, b, samples=20000)
+        err = exact_distance(a, b, samples=20000)
         line += f", Hausdorff {err.hausdorff / min(spacing):.3f} voxel, mean {err.mean / min(spacing):.4f} voxel"
     print(line, flush=True)
 

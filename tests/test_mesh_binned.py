@@ -216,10 +216,11 @@ def test_sampled_distance_equals_trimesh_closest_point():
     assert np.allclose(_one_way(a, b, 3000, 0, 16, 1000), expected, atol=1e-9)
     err = sampled_distance(a, a.copy(), 2000)
     assert err.hausdorff < 1e-9
-    # With vertices, the same samples as decimate.surface_error (the summary's old measure).
-    from scan2sim.mesh_pipeline.decimate import decimate, surface_error
+    # With vertices, the same samples as distance.exact_distance (the summary's old measure).
+    from scan2sim.mesh_pipeline.decimate import decimate
+    from scan2sim.mesh_pipeline.distance import exact_distance
     small = decimate(a, 0.05)
-    ours, theirs = sampled_distance(a, small, 500, vertices=True), surface_error(a, small, 500)
+    ours, theirs = sampled_distance(a, small, 500, vertices=True), exact_distance(a, small, 500)
     assert ours.hausdorff == pytest.approx(theirs.hausdorff, rel=1e-5)
     assert ours.mean == pytest.approx(theirs.mean, rel=1e-5)
 

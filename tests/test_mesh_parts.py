@@ -15,7 +15,8 @@ from scan2sim.errors import UserError
 from scan2sim.exporters.transforms import Pose
 from scan2sim.mesh_pipeline.clean import keep_components, taubin_smooth
 from scan2sim.mesh_pipeline.collision import fit_box, fit_capsule, fit_sphere
-from scan2sim.mesh_pipeline.decimate import decimate, surface_error
+from scan2sim.mesh_pipeline.decimate import decimate
+from scan2sim.mesh_pipeline.distance import exact_distance
 from scan2sim.mesh_pipeline.inertials import about_point, body_inertial, in_link_frame, part_densities
 from scan2sim.mesh_pipeline.repair import PartError, repair
 from scan2sim.mesh_pipeline.rig import parse_rig
@@ -180,5 +181,5 @@ def test_clean_smooth_decimate():
     assert smooth.volume == pytest.approx(noisy.volume, rel=1e-9)
     small = decimate(a, ratio=0.1)
     assert len(small.faces) <= 0.11 * len(a.faces)
-    err = surface_error(a, small, samples=300)
+    err = exact_distance(a, small, samples=300)
     assert 0 < err.mean < err.hausdorff < 0.05
