@@ -14,6 +14,7 @@ import numpy as np
 
 from scan2sim.exporters.checks import model_problems
 from scan2sim.exporters.model import ModelError
+from scan2sim.names import other_side
 
 from .frames import matrix_np
 from .gather import MESH_TYPES, GatherSettings, bone_frames, bones_in_order, gather_model, owning_bone, rig_objects
@@ -32,22 +33,11 @@ class Issue:
     bone_name: str = ""
 
 
-def _mirror_name(name: str) -> str | None:
-    """The other side's name (LFCoxa <-> RFCoxa, arm.L <-> arm.R, Left <-> Right), or None."""
-    rules = [(r"^L(?=[A-Z])", "R"), (r"^R(?=[A-Z])", "L"), (r"([._-])L$", r"\1R"), (r"([._-])R$", r"\1L"),
-             (r"([._-])L([._-])", r"\1R\2"), (r"([._-])R([._-])", r"\1L\2"), ("Left", "Right"), ("Right", "Left"),
-             ("left", "right"), ("right", "left")]
-    for pat, rep in rules:
-        if re.search(pat, name):
-            return re.sub(pat, rep, name, count=1)
-    return None
-
-
 def mirror_pairs(arm) -> list[tuple]:
     by_link = {link_name(b): b for b in arm.data.bones}
     pairs, seen = [], set()
     for name, b in by_link.items():
-        other = _mirror_name(name)
+        other = other_side(name)
         if other and other in by_link and other not in seen and name != other:
             pairs.append((b, by_link[other]))
             seen.update((name, other))

@@ -3,7 +3,6 @@ functions. Every one is undoable and reports bad input as one sentence."""
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
 import bpy
@@ -12,9 +11,10 @@ import numpy as np
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty, IntProperty, StringProperty
 
 from scan2sim.errors import UserError
+from scan2sim.names import is_left, other_side
 
 from . import props
-from .check import _mirror_name, check_scene, mirror_pairs
+from .check import check_scene, mirror_pairs
 from .frames import matrix_np, quat_matrix
 from .gather import bone_frames, rig_objects
 from .limits import sync_limits
@@ -456,10 +456,6 @@ class SCAN2SIM_OT_mirror(_Op, bpy.types.Operator):
         self.report({"INFO"}, f"mirrored {len(pairs)} bone pairs")
 
 
-def is_left(name: str) -> bool:
-    return re.search(r"^L(?=[A-Z])|[._-]L$|[._-]L[._-]|Left|left", name) is not None
-
-
 def _mirror_bone(arm, aw, src, dst, reflect) -> None:
     ps, pd = src.scan2sim, props.ensure_link(dst)
     for attr in ("mass_mode", "density", "mass", "collision", "use_friction", "friction"):
@@ -480,7 +476,7 @@ def _mirror_bone(arm, aw, src, dst, reflect) -> None:
         for attr in ("type", "limited", "use_effort", "effort", "use_velocity", "velocity", "damping", "stiffness",
                      "spring_reference", "armature", "friction"):
             setattr(n, attr, getattr(d, attr))
-        n.name = _mirror_name(d.name) or d.name + "_mirror"
+        n.name = other_side(d.name) or d.name + "_mirror"
         n.axis = _without_noise(axis, float(np.linalg.norm(d.axis)))
         n.lower, n.upper = lo, hi
 

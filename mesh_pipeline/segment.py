@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from scan2sim.errors import UserError
+from scan2sim.names import is_left, other_side
 
 from .labels import SEP, members
 
@@ -69,8 +70,10 @@ def apply_cuts(labels: np.ndarray, names: dict[int, str], cuts: list[Cut], spaci
     return labels, names
 
 
-def mirror_name(name: str, source: str = "R", target: str = "L") -> str:
-    return target + name[len(source):] if name.startswith(source) else name
+def _mirrored(name: str, keep: str) -> str:
+    """The other side's name of a part on the kept side ('L' or 'R'); other names as they are."""
+    other = other_side(name)
+    return other if other is not None and is_left(name) == (keep == "L") else name
 
 
 def sagittal_centre(mask: np.ndarray) -> float:
@@ -96,14 +99,13 @@ def symmetrize(field: np.ndarray, labels: np.ndarray | None, names: dict[int, st
     field[:, target_side] = -1.0
     field[:, valid] = field[:, src[valid]]
     if labels is not None:
-        other = "L" if keep == "R" else "R"
         # Entries are matched as sets of parts, so that an overlap id (RFTarsus4+RFTarsus5)
         # maps to the one listing the mirrored parts, whatever their order.
         ids = {frozenset(members(v)): k for k, v in names.items()}
         lookup = np.arange(max(names, default=0) + 1, dtype=labels.dtype)
         for k, name in names.items():
             parts = members(name)
-            mapped = frozenset(mirror_name(p, keep, other) for p in parts)
+            mapped = frozenset(_mirrored(p, keep) for p in parts)
             if mapped != frozenset(parts):
                 if mapped not in ids:
                     raise UserError(f"--symmetrize: part {name!r} has no mirror part {SEP.join(sorted(mapped))!r} "

@@ -1,6 +1,7 @@
-"""Names that become file names (parts, links, meshes, frames): a name is a name,
-never a path. Safe names are kept; others are mapped to a safe stem and the map
-is recorded by the caller (summary.json, model.json)."""
+"""Names: those that become file names (parts, links, meshes, frames; a name is a
+name, never a path: safe names are kept, others are mapped to a safe stem and the map
+is recorded by the caller, summary.json, model.json), and the left/right rules every
+layer mirrors by (LFCoxa <-> RFCoxa, arm.L <-> arm.R, Left <-> Right)."""
 
 from __future__ import annotations
 
@@ -35,3 +36,22 @@ def unique_stems(names) -> dict[str, str]:
         used.add(stem.lower())
         out[name] = stem
     return out
+
+
+_SIDES = [(r"^L(?=[A-Z])", "R"), (r"^R(?=[A-Z])", "L"), (r"([._-])L$", r"\1R"), (r"([._-])R$", r"\1L"),
+          (r"([._-])L([._-])", r"\1R\2"), (r"([._-])R([._-])", r"\1L\2"), ("Left", "Right"), ("Right", "Left"),
+          ("left", "right"), ("right", "left")]
+_LEFT = re.compile(r"^L(?=[A-Z])|[._-]L$|[._-]L[._-]|Left|left")
+
+
+def other_side(name: str) -> str | None:
+    """The other side's name (LFCoxa <-> RFCoxa, arm.L <-> arm.R, Left <-> Right), or None
+    for a name with no side."""
+    for pat, rep in _SIDES:
+        if re.search(pat, name):
+            return re.sub(pat, rep, name, count=1)
+    return None
+
+
+def is_left(name: str) -> bool:
+    return _LEFT.search(name) is not None

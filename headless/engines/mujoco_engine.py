@@ -1,12 +1,11 @@
-"""MuJoCo: an MJCF file, with the scene (floor or ball, projectiles, contact pairs)
-added through MjSpec. Body geoms collide with the scene but not with each other
-(contype 2 / conaffinity 1 against the scene's 1 / 2), as in PyBullet, unless a pair is
-asked for. PD position control is PyBullet's law (docs/simulation.md), desired
-acceleration Kp (q* − q) / dt² + Kd (q̇* − q̇) / dt, as one MuJoCo position actuator
-per DoF (stiffness Kp I / dt², damping Kd I / dt with I the DoF's effective inertia,
-force capped at the DoF's maximum torque), its damping integrated implicitly. DoFs
-held for the whole run are welded: their joints are removed from the compiled model.
-Values crossing this interface are SI."""
+"""MuJoCo: an MJCF file, with the scene (floor or ball, projectiles, contact pairs;
+headless/engines/mujoco_scene.py) added through MjSpec. PD position control is
+PyBullet's law (docs/simulation.md), desired acceleration Kp (q* − q) / dt² +
+Kd (q̇* − q̇) / dt, as one MuJoCo position actuator per DoF (stiffness Kp I / dt²,
+damping Kd I / dt with I the DoF's effective inertia, force capped at the DoF's
+maximum torque), its damping integrated implicitly. DoFs held for the whole run are
+welded: their joints are removed from the compiled model. Values crossing this
+interface are SI."""
 
 from __future__ import annotations
 
@@ -23,30 +22,13 @@ from ..source import ModelSource
 from ..treadmill import pitched_gravity
 from .base import Engine, Observation, Steps, place_ball, resolve_caps, torque_caps
 from .mujoco_native import kinematics_loop, step_loop
+from .mujoco_scene import (BODY_AFFINITY, BODY_TYPE, PARK, add_ball, add_floor, add_projectiles, stiffen_contacts,
+                           touching_only)
 
-BODY_TYPE, BODY_AFFINITY = 2, 1
-SCENE_TYPE, SCENE_AFFINITY = 1, 2
-STIFF_STEPS = 2
-"""Stiff contacts: time constant of this many steps (MuJoCo's floor)."""
-MUJOCO_SOLREF = (0.02, 1.0)
-"""MuJoCo's default contact time constant assumes bodies of metres: a 1 mg fly standing
-on such contacts sinks ≈ g τ² ≈ 4 mm and barely touches a treadmill ball. Geoms left at
-this default get STIFF_STEPS timesteps instead (≈ 10 µm of sinking at 0.5 ms)."""
 ARMATURE = 5e-2
 """Default hinge armature, as a fraction of total mass x extent² (see _add_armature)."""
-MUJOCO_SOLIMP = (0.9, 0.95, 0.001, 0.5, 2.0)
-"""MuJoCo's default impedance leaks 5-10 % of the unconstrained acceleration, and MuJoCo
-scales a contact's softness by the inertia of what it touches: a foot of 0.5 µg
-carrying a 0.3 mg body sank 50 µm and tipped the insect over. Geoms left at this
-default get STIFF_IMPEDANCE."""
-STIFF_IMPEDANCE = 0.9999
-"""Impedance of contacts left at MuJoCo's default (its maximum): the fraction 1 − d of the
-unconstrained acceleration leaks through, and a tarsal segment of a few µg carrying the
-body's weight has a huge one (at the default 0.9–0.95 the legs buckled)."""
 KD_MAX = 0.99
 """The velocity gain Kd the implicit actuator damping can match (Kd → 1 needs infinite damping)."""
-PARK = 1e3
-"""Projectiles wait this many body lengths away until thrown."""
 CONTACT_SLOTS = 64
 """Contacts one step can report (the NeuroMechFly replay touches at most 13 at a time);
 steps with more are counted in the log (`contact_overflow_steps`), their extra contacts
@@ -54,18 +36,6 @@ left out of the per-link forces."""
 CONTACT_FIELDS = 1 | 2 | 16 | 32 | 64
 """Contact sensor fields (mjtConDataField bits): found, force, pos, normal, tangent."""
 SLOT = 1 + 3 + 3 + 3 + 3
-
-
-def _centred_inertial(body, mass: float, inertia: float):
-    """An explicit inertial at the body origin. MjSpec leaves `ipos` unset (NaN) unless
-    given, and the compiler then puts the centre of mass at the body's position
-    *again* (in the body frame): a treadmill ball would hang its mass one ball-centre
-    offset below the hinges, a pendulum that swung it backwards."""
-    body.mass = mass
-    body.inertia = [inertia] * 3
-    body.ipos = [0.0, 0.0, 0.0]
-    body.iquat = [1.0, 0.0, 0.0, 0.0]
-    body.explicitinertial = True
 
 
 class MuJoCoEngine(Engine):
@@ -251,58 +221,28 @@ class MuJoCoEngine(Engine):
 
     def build_scene(self, start_q, stance_q=None):
         self.reset(start_q)
-        scene, L = self.scene, self.u.length
+        scene = self.scene
         # A fresh spec: MjSpec deletes joints about 100x slower once it has been compiled.
         self.spec = self._load_spec()
         self._add_armature()
         self._fixed = self._weld(dict(getattr(self, "_locks", [])))
         self._add_actuators()
         if scene.contact_links is not None:
-            keep = set(scene.contact_links)
-            for g in self.spec.geoms:
-                if g.parent.name not in keep:
-                    g.contype = g.conaffinity = 0
+            touching_only(self.spec, scene.contact_links)
         for a, b in scene.self_collisions:
-            ga, gb = self._collision_geom(a), self._collision_geom(b)
-            self.spec.add_pair(geomname1=ga, geomname2=gb)
-        world = self.spec.worldbody
+            self.spec.add_pair(geomname1=self._collision_geom(a), geomname2=self._collision_geom(b))
         if scene.ball is not None:
-            ball = scene.ball
-            centre, pitch, fit = place_ball(self, ball, stance_q or [start_q])
+            centre, pitch, fit = place_ball(self, scene.ball, stance_q or [start_q])
             self.spec.option.gravity = pitched_gravity(gravity(self.u) * self.physics.gravity / 9.81, pitch)
-            body = world.add_body(name="scan2sim_ball", pos=centre * L)
-            r, mass = ball.radius * L, ball.mass * self.u.mass
-            _centred_inertial(body, mass, 0.4 * mass * r * r)
-            for axis, vec in zip("xyz", np.eye(3)):
-                body.add_joint(name=f"scan2sim_ball_{axis}", type=mujoco.mjtJoint.mjJNT_HINGE, axis=vec)
-            body.add_geom(name="scan2sim_ball", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[r, 0, 0],
-                          friction=[ball.friction, 0, 0], condim=3, contype=SCENE_TYPE, conaffinity=SCENE_AFFINITY,
-                          mass=0)
-            self.ball = {"radius": ball.radius, "mass": ball.mass, "friction": ball.friction,
+            add_ball(self.spec, scene.ball, centre, self.u)
+            self.ball = {"radius": scene.ball.radius, "mass": scene.ball.mass, "friction": scene.ball.friction,
                          "position": [float(v) for v in centre], "pitch": pitch, "fit": fit}
         else:
-            z = self._lowest_point()
-            self.ground_height = z
-            world.add_geom(name="scan2sim_floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 1],
-                           pos=[0, 0, z * L], friction=[scene.friction, 0, 0], condim=3,
-                           contype=SCENE_TYPE, conaffinity=SCENE_AFFINITY)
-        for k, p in enumerate(scene.projectiles):
-            body = world.add_body(name=f"scan2sim_projectile_{k}", pos=[PARK * L, k * L, 0])
-            body.add_freejoint(name=f"scan2sim_projectile_{k}")
-            r = p.radius * L
-            mass = p.mass * self.u.mass
-            _centred_inertial(body, mass, 0.4 * mass * r * r)
-            body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[r, 0, 0], contype=SCENE_TYPE,
-                          conaffinity=SCENE_AFFINITY, mass=0)
+            self.ground_height = self._lowest_point()
+            add_floor(self.spec, self.ground_height, scene.friction, self.u)
+        add_projectiles(self.spec, scene.projectiles, self.u)
         self._add_sensors()
-        soft = self.physics.contact_softness
-        for g in self.spec.geoms:
-            if soft is not None:
-                g.solref = [soft, 1.0]
-            elif np.allclose(g.solref, MUJOCO_SOLREF):
-                g.solref = [STIFF_STEPS * self.timestep, 1.0]
-            if np.allclose(g.solimp, MUJOCO_SOLIMP):
-                g.solimp = [STIFF_IMPEDANCE, STIFF_IMPEDANCE, *MUJOCO_SOLIMP[2:]]
+        stiffen_contacts(self.spec, self.timestep, self.physics.contact_softness)
         self._compile()
         self._index()
         self.start_q = {**self.start_q, **self._fixed}

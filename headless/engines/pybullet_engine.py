@@ -14,8 +14,8 @@ from ..scene import Physics, Scene
 from ..source import ModelSource
 from ..treadmill import pitched_gravity
 from .base import Engine, Observation, place_ball, resolve_caps, torque_caps
+from .pybullet_scene import add_ball, add_floor
 
-SPHERE_HINGES = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 
 
 def _xyzw_to_wxyz(q):
@@ -197,40 +197,15 @@ class PyBulletEngine(Engine):
         return min(zs) / self.u.length if zs else 0.0
 
     def _add_ground(self):
-        c, L = self.c, self.u.length
-        z = self._lowest_point()
-        shape = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=c)
-        self.ground = pb.createMultiBody(0, shape, basePosition=(0, 0, z * L), physicsClientId=c)
-        pb.changeDynamics(self.ground, -1, lateralFriction=self.scene.friction, physicsClientId=c)
-        self.ground_height = z
+        self.ground_height = self._lowest_point()
+        self.ground = add_floor(self.c, self.ground_height, self.scene.friction, self.u)
 
     def _add_ball(self, stance_q):
-        ball, c, u = self.scene.ball, self.c, self.u
+        ball = self.scene.ball
         centre, pitch, fit = place_ball(self, ball, stance_q or [self.start_q])
         self.reset()
-        g = pitched_gravity(gravity(u) * self.physics.gravity / 9.81, pitch)
-        pb.setGravity(*g, physicsClientId=c)
-        L = u.length
-        r = ball.radius * L
-        sphere = pb.createCollisionShape(pb.GEOM_SPHERE, radius=r, physicsClientId=c)
-        tiny = ball.mass * u.mass * 1e-6
-        self.ball_body = pb.createMultiBody(
-            baseMass=0, basePosition=tuple(centre * L),
-            linkMasses=[tiny, tiny, ball.mass * u.mass], linkCollisionShapeIndices=[-1, -1, sphere],
-            linkVisualShapeIndices=[-1, -1, -1], linkPositions=[(0, 0, 0)] * 3,
-            linkOrientations=[(0, 0, 0, 1)] * 3, linkInertialFramePositions=[(0, 0, 0)] * 3,
-            linkInertialFrameOrientations=[(0, 0, 0, 1)] * 3, linkParentIndices=[0, 1, 2],
-            linkJointTypes=[pb.JOINT_REVOLUTE] * 3, linkJointAxis=list(SPHERE_HINGES), physicsClientId=c)
-        inertia = 0.4 * ball.mass * u.mass * r * r
-        for i in range(3):
-            pb.changeDynamics(self.ball_body, i, lateralFriction=ball.friction, rollingFriction=0.0,
-                              spinningFriction=0.0, linearDamping=0.0, angularDamping=0.0,
-                              jointDamping=0.0, physicsClientId=c)
-        pb.changeDynamics(self.ball_body, 2, localInertiaDiagonal=(inertia,) * 3, physicsClientId=c)
-        for i in range(2):
-            pb.changeDynamics(self.ball_body, i, localInertiaDiagonal=(inertia * 1e-6,) * 3, physicsClientId=c)
-        pb.setJointMotorControlArray(self.ball_body, [0, 1, 2], pb.VELOCITY_CONTROL, forces=[0.0] * 3,
-                                     physicsClientId=c)
+        pb.setGravity(*pitched_gravity(gravity(self.u) * self.physics.gravity / 9.81, pitch), physicsClientId=self.c)
+        self.ball_body = add_ball(self.c, ball, centre, self.u)
         self.ball = {"radius": ball.radius, "mass": ball.mass, "friction": ball.friction,
                      "position": [float(v) for v in centre], "pitch": pitch, "fit": fit}
 
