@@ -6,7 +6,9 @@ from __future__ import annotations
 
 import bpy
 
-from . import menus, operators, panels, prefs as preferences, props
+from .ui import menus, operators, panels
+
+from .properties import prefs as preferences, props
 
 
 def register(package: str = "scan2sim") -> None:

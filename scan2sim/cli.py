@@ -26,7 +26,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "optimize": ("scan2sim.headless.cli", "NSGA-II over an oscillator network, evaluations on local processes or Dask"),
     "render": ("scan2sim.headless.render", "render a log in Blender with force arrows and centre of mass"),
     "demo": ("scan2sim.demo", "run the whole chain on the embedded synthetic scan"),
-    "addon": ("scan2sim.blender_addon.cli", "build the Blender extension zip"),
+    "addon": ("scan2sim.blender_addon.packaging.cli", "build the Blender extension zip"),
 }
 
 

@@ -107,7 +107,7 @@ def fingerprint() -> str:
 
 def box_mesh(name: str, size, centre):
     import trimesh
-    from scan2sim.blender_addon.meshio import new_mesh_data
+    from scan2sim.blender_addon.adapters.meshio import new_mesh_data
     tm = trimesh.creation.box(extents=size)
     ob = bpy.data.objects.new(name, new_mesh_data(name, tm.vertices, tm.faces))
     bpy.context.collection.objects.link(ob)
@@ -342,15 +342,15 @@ def test_dof_operators_keep_order_and_limit_constraints(empty):
 
 def test_posed_rig_matches_the_model_kinematics(empty, tmp_path, sample):
     """Euler order and signs of the shown limits agree with the Model's DoF order."""
-    from scan2sim.blender_addon.frames import matrix_np
+    from scan2sim.blender_addon.adapters.frames import matrix_np
     from scan2sim.exporters.transforms import axis_angle_matrix
-    from scan2sim.blender_addon.scene import build_scene
+    from scan2sim.blender_addon.adapters.scene import build_scene
     arm = build_scene(sample)
     name = "LFCoxa"
     j = sample.parent_joint(name)
     q = [0.3, -0.2, 0.5]
     pb = arm.pose.bones[name]
-    from scan2sim.blender_addon.limits import _channels
+    from scan2sim.blender_addon.adapters.limits import _channels
     chans = _channels(arm.data.bones[name], "hinge")
     euler = [0.0, 0.0, 0.0]
     for (letter, sign, d), angle in zip(chans, q):
@@ -370,8 +370,8 @@ def test_posed_rig_matches_the_model_kinematics(empty, tmp_path, sample):
 
 
 def test_gather_reads_evaluated_rest_pose_with_nonuniform_scale_and_offsets(empty, tmp_path):
-    from scan2sim.blender_addon.gather import GatherSettings, gather_model
-    from scan2sim.blender_addon.meshio import load_mesh_file
+    from scan2sim.blender_addon.adapters.gather import GatherSettings, gather_model
+    from scan2sim.blender_addon.adapters.meshio import load_mesh_file
     arm, _ = build_arm_rig()
     arm.location = (0.5, -0.2, 0.1)
     arm.rotation_euler = (0.3, 0.0, 0.7)
@@ -470,7 +470,7 @@ class _PanelSelf:
 
 
 def draw_all_panels():
-    from scan2sim.blender_addon.panels import CLASSES
+    from scan2sim.blender_addon.ui.panels import CLASSES
     out = {}
     for cls in CLASSES:
         if issubclass(cls, bpy.types.Panel):
@@ -510,7 +510,7 @@ REAL_LAYOUT_SCRIPT = r"""
 import json, os, sys, traceback, types
 import bpy
 from scan2sim.blender_addon import addon
-from scan2sim.blender_addon.panels import CLASSES
+from scan2sim.blender_addon.ui.panels import CLASSES
 addon.register("scan2sim_test")
 state, model = sys.argv[1], sys.argv[2]
 C = bpy.context
@@ -553,7 +553,7 @@ def draw(menu, context):
             except Exception:
                 results[cls.bl_label] = traceback.format_exc()
     # File > Import and Export: the entries scan2sim added to Blender's own menus.
-    from scan2sim.blender_addon import menus
+    from scan2sim.blender_addon.ui import menus
     for where, menu_type, ours in (("File > Import", bpy.types.TOPBAR_MT_file_import, menus.draw_import),
                                    ("File > Export", bpy.types.TOPBAR_MT_file_export, menus.draw_export)):
         try:

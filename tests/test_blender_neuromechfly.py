@@ -19,7 +19,7 @@ pytestmark = [pytest.mark.blender, pytest.mark.slow]
 def test_neuromechfly_sdf_round_trips_through_blender(addon, tmp_path):
     if not NMF_SDF.exists():
         pytest.skip(f"NeuroMechFly data not found at {NMF}")
-    from scan2sim.blender_addon.export import export_rig
+    from scan2sim.blender_addon.adapters.export import export_rig
     bpy.ops.wm.read_factory_settings(use_empty=True)
     ref = read_model(NMF_SDF, units=MM_G, model_dir=NMF)
     assert bpy.ops.scan2sim.import_model(filepath=str(NMF_SDF), units="mm-g", model_dir=str(NMF)) == {"FINISHED"}

@@ -59,7 +59,7 @@ def test_mirror_maps_slides_as_vectors_and_hinges_as_pseudovectors(empty, tmp_pa
 
 
 def test_zero_pose_apply_makes_the_pose_the_rest_and_keeps_meshes_in_place(empty, tmp_path):
-    from scan2sim.blender_addon.frames import matrix_np
+    from scan2sim.blender_addon.adapters.frames import matrix_np
     arm, meant = build_arm_rig()
     pb = arm.pose.bones["Upper"]
     pb.rotation_mode = "XYZ"
@@ -91,7 +91,7 @@ def test_zero_pose_apply_makes_the_pose_the_rest_and_keeps_meshes_in_place(empty
 
 
 def test_show_inertia_draws_com_and_equivalent_ellipsoids_and_toggles_off(empty):
-    from scan2sim.blender_addon.frames import matrix_np
+    from scan2sim.blender_addon.adapters.frames import matrix_np
     arm, meant = build_arm_rig()
     sizes = {"Base": (0.04, 0.04, 0.02), "Upper": (0.02, 0.1, 0.02), "Lower": (0.02, 0.08, 0.02)}
     before = {o.name for o in bpy.data.objects}
@@ -120,7 +120,7 @@ def test_show_inertia_draws_com_and_equivalent_ellipsoids_and_toggles_off(empty)
 def two_part_rig():
     """One link whose mesh is two separate boxes, one link with a long box."""
     import trimesh
-    from scan2sim.blender_addon.meshio import new_mesh_data
+    from scan2sim.blender_addon.adapters.meshio import new_mesh_data
     a = trimesh.creation.box(extents=(0.02, 0.02, 0.02))
     b = trimesh.creation.box(extents=(0.01, 0.01, 0.03))
     b.apply_translation((0.04, 0.0, 0.0))
@@ -141,7 +141,7 @@ def two_part_rig():
 
 
 def test_decomposition_and_capsule_collisions_reach_the_files_and_the_engines(empty, tmp_path):
-    from scan2sim.blender_addon.meshio import load_mesh_file
+    from scan2sim.blender_addon.adapters.meshio import load_mesh_file
     arm = two_part_rig()
     for bone, kind in (("Pair", "DECOMPOSITION"), ("Rod", "CAPSULE")):
         for b in arm.data.bones:
@@ -186,7 +186,7 @@ def test_hull_of_a_non_convex_mesh_keeps_check_inertia_and_export_working(empty,
     """A hull of an L-shaped link: its inner corner lies inside the hull, which bmesh once
     reported twice and every later Check, Show inertia and Export failed on."""
     import trimesh
-    from scan2sim.blender_addon.meshio import load_mesh_file, new_mesh_data
+    from scan2sim.blender_addon.adapters.meshio import load_mesh_file, new_mesh_data
     a = trimesh.creation.box(extents=(0.04, 0.01, 0.01))
     b = trimesh.creation.box(extents=(0.01, 0.04, 0.01))
     b.apply_translation((-0.015, 0.015, 0.0))

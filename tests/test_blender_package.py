@@ -29,14 +29,14 @@ def addon_zip(tmp_path_factory):
 
 
 def test_zip_holds_manifest_entry_point_and_wheels_for_every_platform(addon_zip):
-    from scan2sim.blender_addon.package import manifest_text
+    from scan2sim.blender_addon.packaging.package import manifest_text
     names = zipfile.ZipFile(addon_zip).namelist()
     assert "scan2sim_addon/blender_manifest.toml" in names and "scan2sim_addon/__init__.py" in names
     wheels = [n.rsplit("/", 1)[1] for n in names if n.endswith(".whl")]
     assert not any(w.startswith("numpy") for w in wheels), "Blender ships numpy"
     for dist in ("scan2sim", "lxml", "trimesh", "jsonschema", "pyyaml", "rpds_py", "h5py"):
         assert any(w.lower().startswith(dist + "-") for w in wheels), dist
-    from scan2sim.blender_addon.package import PLATFORMS, _blender_platforms, _wheel_platform
+    from scan2sim.blender_addon.packaging.package import PLATFORMS, _blender_platforms, _wheel_platform
     for platform in PLATFORMS:
         for cp in ("cp311", "cp313"):  # Blender 4.2 to 5.0, and 5.1 on (5.2 LTS)
             for dist in ("lxml", "h5py", "pyyaml", "rpds_py"):

@@ -151,7 +151,7 @@ def test_auto_rig_from_the_layout_finds_the_sample_tree(empty, tmp_path, synthet
 
 
 def test_without_a_scan2sim_python_auto_rig_says_how_to_set_one_up(empty, synthetic, monkeypatch):
-    from scan2sim.blender_addon.external import NEEDS
+    from scan2sim.blender_addon.bridge.external import NEEDS
     if all(__import__("importlib").util.find_spec(m) for m in NEEDS["auto_rig"]):
         pytest.skip("this Python has the mesh pipeline's packages: auto-rig runs in-process")
     monkeypatch.delenv("SCAN2SIM_SIM_PYTHON", raising=False)
@@ -194,7 +194,7 @@ def test_import_scan_runs_the_mesh_pipeline_and_imports_its_parts(empty, tmp_pat
 
 
 def keyed_frames(arm, bone: str, channel: str = "location") -> np.ndarray:
-    from scan2sim.blender_addon.keys import fcurves
+    from scan2sim.blender_addon.replay.keys import fcurves
     path = f'pose.bones["{bone}"].{channel}'
     curves = [c for c in fcurves(arm) if c.data_path == path]
     assert curves, f"no keyframes on {path}"
@@ -228,8 +228,8 @@ def test_simulate_writes_a_log_and_replays_it_on_the_rig(empty, tmp_path, sample
     assert set(bpy.data.objects) == rig | replayed, "a reload left objects of the previous replay behind"
     # Frame 3 at 200 fps shows t = 10 ms: the root link where the log has it then.
     import h5py
-    from scan2sim.blender_addon.frames import matrix_np
-    from scan2sim.blender_addon.replay import _link_in_bone
+    from scan2sim.blender_addon.adapters.frames import matrix_np
+    from scan2sim.blender_addon.replay.animation import _link_in_bone
     with h5py.File(s.log_path) as f:
         names = [n.decode() if isinstance(n, bytes) else n for n in f["links/names"][:]]
         k = int(np.argmin(np.abs(f["times"][:] - 0.01)))
@@ -241,7 +241,7 @@ def test_simulate_writes_a_log_and_replays_it_on_the_rig(empty, tmp_path, sample
 
 
 def test_simulate_in_the_background_reports_progress_and_failures(empty, tmp_path, sample, pipeline_python):
-    from scan2sim.blender_addon import simulate
+    from scan2sim.blender_addon.bridge import simulate
     write_model_json(sample, tmp_path / "in")
     bpy.ops.scan2sim.import_model(filepath=str(tmp_path / "in" / "model.json"))
     arm = bpy.context.object

@@ -10,8 +10,10 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from scan2sim.blender_addon import props, replay  # noqa: E402
-from scan2sim.blender_addon.scene import build_scene  # noqa: E402
+from scan2sim.blender_addon.properties import props
+
+from scan2sim.blender_addon.replay import animation as replay  # noqa: E402
+from scan2sim.blender_addon.adapters.scene import build_scene  # noqa: E402
 from scan2sim.exporters.transforms import Pose, matrix_to_quat, quat_to_matrix  # noqa: E402
 from scan2sim.headless import render  # noqa: E402
 from scan2sim.exporters.runlog import read_log  # noqa: E402

@@ -14,8 +14,10 @@ from pathlib import Path
 import bpy
 from tqdm import tqdm
 
-from scan2sim.blender_addon import overlays, props, replay
-from scan2sim.blender_addon.scene import build_scene
+from scan2sim.blender_addon.replay import animation as replay, overlays
+
+from scan2sim.blender_addon.properties import props
+from scan2sim.blender_addon.adapters.scene import build_scene
 from scan2sim.errors import UserError
 from scan2sim.exporters.formats import read_model
 from scan2sim.exporters.model import Model

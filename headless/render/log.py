@@ -14,7 +14,7 @@ from pathlib import Path
 
 import h5py
 
-from scan2sim.blender_addon.replay import LogData
+from scan2sim.blender_addon.replay.animation import LogData
 from scan2sim.errors import UserError
 
 from scan2sim.exporters.runlog import read_log

@@ -10,8 +10,8 @@ import bpy
 import mathutils
 import numpy as np
 
-from scan2sim.blender_addon.keys import set_vector_keys
-from scan2sim.blender_addon.replay import Timeline
+from scan2sim.blender_addon.replay.keys import set_vector_keys
+from scan2sim.blender_addon.replay.animation import Timeline
 from scan2sim.errors import UserError
 
 CAMERAS = ("iso", "side", "front", "top", "follow")

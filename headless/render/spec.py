@@ -42,7 +42,7 @@ class Job:
     body_alpha: float = 1.0
     overlays: dict = field(default_factory=dict)
     """Overlay style fields by part: {"arrows": {"show": False, "scale": 0.01}, "com": {...}, ...}
-    (the dataclasses of scan2sim.blender_addon.overlays)."""
+    (the dataclasses of scan2sim.blender_addon.replay.overlays)."""
     progress: bool = True
 
     def to_json(self) -> str:

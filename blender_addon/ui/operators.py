@@ -13,13 +13,13 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, FloatVectorProp
 from scan2sim.errors import UserError
 from scan2sim.names import is_left, other_side
 
-from . import props
-from .check import check_scene, mirror_pairs
-from .frames import matrix_np, quat_matrix
-from .gather import bone_frames, rig_objects
-from .limits import sync_limits
-from .meshio import evaluated_arrays, load_mesh_file, new_mesh_data
-from .scene import bone_parent_matrix, build_scene
+from ..properties import props
+from ..adapters.check import check_scene, mirror_pairs
+from ..adapters.frames import matrix_np, quat_matrix
+from ..adapters.gather import bone_frames, rig_objects
+from ..adapters.limits import sync_limits
+from ..adapters.meshio import evaluated_arrays, load_mesh_file, new_mesh_data
+from ..adapters.scene import bone_parent_matrix, build_scene
 
 MESH_EXTENSIONS = (".stl", ".obj", ".ply")
 UNITS = [("AUTO", "From file", "The unit system the file records (SI when it records none)"),
@@ -183,7 +183,7 @@ class SCAN2SIM_OT_import_scan(_Op, bpy.types.Operator):
 
     def run(self, context):
         import shlex
-        from .external import run_job
+        from ..bridge.external import run_job
         if not self.filepath:
             raise UserError("import scan: give the scan (a TIFF folder or stack, .npy/.npz, .nrrd, .nii or DICOM)")
         scan = Path(bpy.path.abspath(self.filepath)).resolve()
@@ -550,7 +550,7 @@ class SCAN2SIM_OT_auto_rig(_Op, bpy.types.Operator):
     model_name: StringProperty(name="Model name", default="model", description="Without a spec")
 
     def run(self, context):
-        from .autorig import auto_rig
+        from ..bridge.autorig import auto_rig
         obs = sorted((o for o in context.selected_objects if o.type == "MESH"), key=lambda o: o.name)
         layout = None
         if not self.spec:
@@ -576,7 +576,7 @@ class SCAN2SIM_OT_show_inertia(_Op, bpy.types.Operator):
     def run(self, context):
         import tempfile
         from scan2sim.exporters.model import ModelError
-        from .gather import GatherSettings, gather_model
+        from ..adapters.gather import GatherSettings, gather_model
         arm = active_rig(context)
         if arm is None:
             raise UserError("show inertia: select a rig")
@@ -694,7 +694,7 @@ class SCAN2SIM_OT_export_model(_Op, bpy.types.Operator):
         return {"RUNNING_MODAL"}
 
     def run(self, context):
-        from .export import export_rig
+        from ..adapters.export import export_rig
         arm = active_rig(context)
         if arm is None:
             raise UserError("export: select the rig (an armature) to export")
@@ -730,7 +730,7 @@ class SCAN2SIM_OT_load_log(_Op, bpy.types.Operator):
         return {"RUNNING_MODAL"}
 
     def run(self, context):
-        from .simulate import replay_on
+        from ..bridge.simulate import replay_on
         path = self.filepath or context.scene.scan2sim.log_path
         if not path:
             raise UserError("load log: give the run.h5 that 'scan2sim simulate' wrote")
@@ -752,7 +752,7 @@ class SCAN2SIM_OT_simulate(_Op, bpy.types.Operator):
     _arm = None
 
     def settings(self, context):
-        from .simulate import SimSettings
+        from ..bridge.simulate import SimSettings
         s = context.scene.scan2sim
         arm = active_rig(context)
         out = s.sim_out or str(Path(bpy.app.tempdir or "/tmp") / "scan2sim" / f"{arm.name}.h5")
@@ -760,7 +760,7 @@ class SCAN2SIM_OT_simulate(_Op, bpy.types.Operator):
                            s.sim_replay)
 
     def _start(self, context):
-        from .simulate import start
+        from ..bridge.simulate import start
         arm = active_rig(context)
         if arm is None:
             raise UserError("simulate: select the rig (an armature) to simulate")
@@ -779,7 +779,7 @@ class SCAN2SIM_OT_simulate(_Op, bpy.types.Operator):
         s.sim_progress = 1.0
         s.sim_status = "done"
         s.log_path = str(path)
-        from .simulate import replay_on
+        from ..bridge.simulate import replay_on
         rp = replay_on(context, bpy.data.objects[self._arm], path)
         self.report({"INFO"}, f"simulated {self._run.duration:g} s; replaying {rp.log.n_steps} steps on frames "
                               f"{rp.timeline.frame_start}..{rp.timeline.frame_end}")

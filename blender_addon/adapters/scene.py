@@ -14,7 +14,7 @@ import trimesh
 
 from scan2sim.exporters.model import WORLD, Box, Capsule, Cylinder, Mesh, Model, Sphere
 
-from . import props
+from ..properties import props
 from .frames import best_bone_rotation, matrix_np
 from .limits import sync_limits
 from .meshio import load_mesh_file, new_mesh_data

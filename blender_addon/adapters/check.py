@@ -19,7 +19,7 @@ from scan2sim.names import other_side
 from .frames import matrix_np
 from .gather import MESH_TYPES, GatherSettings, bone_frames, bones_in_order, gather_model, owning_bone, rig_objects
 from .meshio import evaluated_arrays, is_watertight
-from .props import link_name
+from ..properties.props import link_name
 
 SYMMETRY_TOLERANCE = 0.02
 """Mirror mismatch allowed, as a fraction of the rig's size."""

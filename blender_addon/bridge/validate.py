@@ -33,7 +33,7 @@ class Result:
 def sim_python() -> str | None:
     exe = os.environ.get("SCAN2SIM_SIM_PYTHON")
     if not exe:
-        from .prefs import preference
+        from ..properties.prefs import preference
         exe = preference("sim_python")
     return exe if exe and Path(exe).exists() else None
 

@@ -15,11 +15,11 @@ import numpy as np
 from scan2sim.errors import UserError
 from scan2sim.exporters.model_json import read_model_json
 
-from . import props
+from ..properties import props
 from .external import run_job
-from .frames import matrix_np
-from .meshio import evaluated_arrays, transform, write_stl
-from .scene import bone_parent_matrix, build_scene
+from ..adapters.frames import matrix_np
+from ..adapters.meshio import evaluated_arrays, transform, write_stl
+from ..adapters.scene import bone_parent_matrix, build_scene
 
 AUTO_VOXEL_FRACTION = 0.004
 """Contact tolerance for meshes of unknown voxel size, as a fraction of the selection's extent."""

@@ -36,6 +36,6 @@ def export_rig(arm, path: str | Path, fmt: str | None = None, units: str = "auto
         out = write_model(model, path, fmt, chosen, force=True)
     results = []
     if validate:
-        from .validate import validate_file
+        from ..bridge.validate import validate_file
         results = validate_file(out, fmt)
     return out, results

@@ -18,8 +18,10 @@ import numpy as np
 
 from scan2sim.errors import UserError
 
-from . import overlays, props
-from .frames import matrix_np
+from . import overlays
+
+from ..properties import props
+from ..adapters.frames import matrix_np
 from .keys import set_vector_keys
 
 COLLECTION_SUFFIX = " replay"

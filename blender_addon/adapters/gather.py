@@ -20,7 +20,7 @@ from scan2sim.exporters.transforms import Pose
 from . import hulls
 from .frames import matrix_np, orthonormal, quat_matrix
 from .meshio import evaluated_arrays, transform, write_stl
-from .props import link_name
+from ..properties.props import link_name
 
 MESH_TYPES = {"MESH", "CURVE", "SURFACE", "META", "FONT"}
 

@@ -17,8 +17,10 @@ import bpy
 
 from scan2sim.errors import UserError
 
-from . import props, replay
-from .export import export_rig
+from ..properties import props
+
+from ..replay import animation as replay
+from ..adapters.export import export_rig
 from .external import python_command
 from .validate import sim_python
 

@@ -158,7 +158,7 @@ def build_scan2sim_wheel(out_dir: Path) -> Path:
                         add(f"{base}/{f.relative_to(folder).as_posix()}", f.read_bytes())
         add(f"{dist}/METADATA", (f"Metadata-Version: 2.1\nName: scan2sim\nVersion: {__version__}\n"
                                  "Requires-Python: >=3.11\n").encode())
-        add(f"{dist}/WHEEL", b"Wheel-Version: 1.0\nGenerator: scan2sim.blender_addon.package\n"
+        add(f"{dist}/WHEEL", b"Wheel-Version: 1.0\nGenerator: scan2sim.blender_addon.packaging.package\n"
                              b"Root-Is-Purelib: true\nTag: py3-none-any\n")
         record = "\n".join(records + [f"{dist}/RECORD,,"]) + "\n"
         z.writestr(zipfile.ZipInfo(f"{dist}/RECORD", date_time=(2024, 1, 1, 0, 0, 0)), record)

@@ -1,0 +1,1 @@
+"""Blender scene <-> Model: gathering a rig into a Model, building a scene from one, meshes, frames, limits, checks and export."""

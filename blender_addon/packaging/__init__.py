@@ -1,0 +1,1 @@
+"""The extension zip and `scan2sim addon build`."""
