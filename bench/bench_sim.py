@@ -37,6 +37,7 @@ import numpy as np
 from scan2sim.headless.controllers.base import Action
 from scan2sim.headless.controllers.replay import Replay
 from scan2sim.headless.engines import make_engine
+from scan2sim.headless.engines.base import resolve_caps
 from scan2sim.headless.runner import RunConfig, set_up, simulate
 from scan2sim.headless.scene import Physics, Scene
 from scan2sim.headless.source import open_source
@@ -86,7 +87,8 @@ def raw_loop(engine_name: str, steps: int) -> float:
         hold = Action(held, np.array([engine.start_q.get(n, 0.0) for n in held]), np.zeros(len(held)))
         cols = engine.columns(plan.position_names)
         n = len(cols)
-        gains = (np.full(n, plan.kp), np.full(n, plan.kd), np.full(n, plan.max_force))
+        # The caps the runner gives (the plan's, or each DoF's default where it gives none).
+        gains = (np.full(n, plan.kp), np.full(n, plan.kd), resolve_caps(plan.max_force, engine.max_torque, cols))
         hcols = engine.columns(hold.position_names)
         engine.set_position_targets(hcols, hold.q, hold.qd, np.full(len(hcols), hold.kp), np.full(len(hcols), hold.kd),
                                     np.full(len(hcols), hold.max_force))
@@ -229,9 +231,10 @@ def baseline_steps_per_s(commit: str, steps: int, tmp: Path) -> float:
     """The tethered replay's runner steps/s at another commit of this repository (imported
     as scan2sim in a child process of this interpreter)."""
     import subprocess
-    out = subprocess.run([sys.executable, "-c", BASELINE_SCRIPT, str(steps), str(SDF), str(tmp / "base.h5"),
-                          str(ANGLES)], check=True, capture_output=True, text=True, env=commit_env(commit, tmp),
-                         cwd=tmp)
+    log = tmp / f"base-{commit}.h5"
+    log.unlink(missing_ok=True)  # later commits refuse to replace a log without --force
+    out = subprocess.run([sys.executable, "-c", BASELINE_SCRIPT, str(steps), str(SDF), str(log), str(ANGLES)],
+                         check=True, capture_output=True, text=True, env=commit_env(commit, tmp), cwd=tmp)
     return float(out.stdout.strip().splitlines()[-1])
 
 
