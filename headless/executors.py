@@ -16,8 +16,8 @@ from scan2sim.processes import worker_init
 class LocalExecutor:
     """Worker processes on this machine. On Linux they are forked from this process once
     `preload`'s modules are imported here, before any thread starts (the pool launches
-    them at once): a spawned worker re-imports the simulators (about 1.3 s each), which
-    a one-process sweep pays once and a two-process sweep pays on top of its runs."""
+    them at once): a spawned worker re-imports the simulators, which a one-process
+    sweep pays once and a two-process sweep pays on top of its runs (docs/performance.md)."""
 
     def __init__(self, workers: int | None = None, preload: tuple[str, ...] = ()):
         self.workers = workers or max(1, multiprocessing.cpu_count())

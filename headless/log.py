@@ -116,7 +116,7 @@ class LogWriter:
             for k, v in h.ball.items():
                 if v is not None:
                     g.attrs[k] = json.dumps(v, sort_keys=True) if isinstance(v, dict) else v
-        # Dataset handles kept: a lookup by name costs about 0.15 ms, a dozen per flush.
+        # Dataset handles kept: a lookup by name is slow next to a write, and a flush does a dozen.
         self._datasets = {k: f.create_dataset(k, shape=(0, *shape), maxshape=(None, *shape), dtype="f8",
                                               chunks=(self.chunk_steps, *shape), fillvalue=np.nan)
                           for k, shape in self._shapes.items()}

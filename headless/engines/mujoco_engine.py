@@ -259,7 +259,7 @@ class MuJoCoEngine(Engine):
         """The contacts of each step, computed by MuJoCo in the step itself: one sensor
         that reports every contact (force, point, frame), in MuJoCo's contact order, so
         that the geoms recorded beside it say which links touched. Per-link sensors
-        cost 20 µs a step on NeuroMechFly (each scans every contact); this one costs 1."""
+        each scan every contact, every step (docs/performance.md)."""
         if any(g.contype or g.conaffinity for g in self.spec.geoms):
             self.spec.add_sensor(name="scan2sim_contacts", type=mujoco.mjtSensor.mjSENS_CONTACT,
                                  intprm=[CONTACT_FIELDS, 0, CONTACT_SLOTS])
