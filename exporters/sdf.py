@@ -232,12 +232,7 @@ class _Reader(FileReader):
         return Pose.from_rpy(vals[:3], rpy), p.get("relative_to", "")
 
     def geometry(self, kids: dict, where: str):
-        geo = kids.get("geometry")
-        if geo is None or len(geo) == 0:
-            self.fail(where, "has no geometry")
-        g = geo[0]
-        kind = local(g.tag)
-        w = f"{where}/geometry/{kind}"
+        g, kind, w = self.shape(kids.get("geometry"), where, "has no geometry")
         gk = _kids(g)
         if kind == "mesh":
             uri = _text(gk.get("uri"))

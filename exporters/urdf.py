@@ -225,12 +225,7 @@ class _Reader(FileReader):
         return Pose.from_rpy(self.floats(o, "xyz", 3, w, (0.0, 0.0, 0.0)), self.floats(o, "rpy", 3, w, (0.0, 0.0, 0.0)))
 
     def geometry(self, el, where: str):
-        geo = el.find("geometry")
-        if geo is None or len(geo) == 0:
-            self.fail(where, "has no <geometry>")
-        g = geo[0]
-        kind = local(g.tag)
-        w = f"{where}/geometry/{kind}"
+        g, kind, w = self.shape(el.find("geometry"), where, "has no <geometry>")
         if kind == "mesh":
             uri = (g.get("filename") or "").strip()
             if not uri:

@@ -101,3 +101,12 @@ class FileReader:
 
     def fail(self, where: str, message: str):
         raise ModelError([(where, message)], source=self.source)
+
+    def shape(self, geometry, where: str, missing: str):
+        """The shape element inside a <geometry> element, its kind and where it is; fails
+        with `missing` when there is none."""
+        if geometry is None or len(geometry) == 0:
+            self.fail(where, missing)
+        g = geometry[0]
+        kind = local(g.tag)
+        return g, kind, f"{where}/geometry/{kind}"

@@ -1,5 +1,5 @@
-"""The run log written by a child process, so that HDF5 writing (a tenth of a MuJoCo
-step of NeuroMechFly: docs/performance.md) runs beside the simulation instead of in it.
+"""The run log written by a child process, so that decoding and HDF5 writing
+(docs/performance.md) run beside the simulation instead of in it.
 
 The child is forked after the engine is built, so it holds a copy of the engine: the
 parent can hand it an engine's raw per-step arrays (in shared memory slots, no copy)

@@ -203,7 +203,7 @@ def _run(cfg, source, engine) -> RunResult:
         c = np.asarray(fit["centre"]) * 1e3
         print(f"treadmill ball fitted to the legs: centre ({c[0]:.3f}, {c[1]:.3f}, {c[2]:.3f}) mm, pitch "
               f"{np.degrees(fit['pitch']):.1f} deg, residual {fit['residual'] * 1e6:.0f} um", file=sys.stderr)
-    duration = cfg.duration if cfg.duration is not None else getattr(ctrl, "duration", None)
+    duration = cfg.duration if cfg.duration is not None else ctrl.duration
     if duration is None or duration <= 0:
         raise UserError("give a positive --duration (the controller has no natural length)")
     n_steps = int(round(duration / dt))

@@ -126,7 +126,7 @@ def fill_holes(mask: np.ndarray, mode: str = "3d", max_voxels: float | None = No
         for z in tqdm(range(mask.shape[0]), desc="fill holes (slices)", unit="slice", file=sys.stderr,
                       disable=mask.shape[0] < 200):
             # fill_voids on a 2-D slice equals scipy's binary_fill_holes (4-connected
-            # background) and is about ten times faster.
+            # background) and is much faster.
             if mask[z].any():
                 mask[z] = fill_voids.fill(mask[z])
     mask = fill_voids.fill(mask, in_place=True)

@@ -72,6 +72,8 @@ class Controller:
     """Subclasses set `kind` and implement `step`; `start` gives the first posture."""
 
     kind = "none"
+    duration: float | None = None
+    """The run's natural length in s (a replay's table), if the controller has one."""
 
     def setup(self, dof_names: list[str], timestep: float, engine) -> None:
         self.dof_names, self.timestep = dof_names, timestep

@@ -222,7 +222,7 @@ class MuJoCoEngine(Engine):
     def build_scene(self, start_q, stance_q=None):
         self.reset(start_q)
         scene = self.scene
-        # A fresh spec: MjSpec deletes joints about 100x slower once it has been compiled.
+        # A fresh spec: MjSpec deletes joints far more slowly once it has been compiled.
         self.spec = self._load_spec()
         self._add_armature()
         self._fixed = self._weld(dict(getattr(self, "_locks", [])))
