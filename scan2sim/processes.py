@@ -99,9 +99,16 @@ def _terminate(pool) -> None:
     # ProcessPoolExecutor gains terminate_workers() in Python 3.14; before it, its processes.
     if hasattr(pool, "terminate_workers"):
         pool.terminate_workers()
-        return
-    for proc in list((getattr(pool, "_processes", None) or {}).values()):
-        proc.kill()
+    else:
+        for proc in list((getattr(pool, "_processes", None) or {}).values()):
+            proc.kill()
+    # A worker killed while it wrote a big result (a mesh slab) leaves half a message in the
+    # result pipe; the pool's manager thread then waits for the rest for ever, and so does
+    # exit. This process's own copy of the pipe's write end (never written here) is all
+    # that keeps it open: closed, the read ends in EOF and the pool sees its broken workers.
+    results = getattr(pool, "_result_queue", None)
+    if results is not None:
+        results._writer.close()
 
 
 @contextlib.contextmanager

@@ -924,3 +924,42 @@ def test_peak_memory_of_a_refused_gigabyte(world):
     assert float(seconds) < 1.0
     assert int(peak_kib) < 300 * 1024, f"peak {int(peak_kib) / 1024:.0f} MB"
     assert not (world / "o.h5").exists()
+
+
+
+POOL_KILLED_MID_RESULT = """
+import sys, time
+import numpy as np
+from scan2sim.processes import worker_pool
+
+def big():
+    return np.ones(60_000_000)  # a 480 MB result, written through the pool's result pipe
+
+try:
+    with worker_pool(1) as pool:
+        pool.submit(big)
+        time.sleep(float(sys.argv[1]))
+        raise KeyboardInterrupt
+except KeyboardInterrupt:
+    print("interrupted", flush=True)
+"""
+
+
+def test_a_pool_stopped_while_a_worker_writes_its_result_lets_the_process_exit():
+    """A worker killed half way through writing a big result left half a message in the
+    result pipe, and the pool's manager thread (and so the process's exit) waited for the
+    rest for ever: `scan2sim mesh` printed "interrupted" and hung (a fresh-clone CI run).
+    The stop comes at times that sweep the result's write on this machine."""
+    import subprocess
+    import sys
+    hung, bad = [], []
+    for after in np.arange(0.5, 0.9, 0.02):
+        try:
+            proc = subprocess.run([sys.executable, "-c", POOL_KILLED_MID_RESULT, f"{after:.2f}"],
+                                  capture_output=True, text=True, timeout=10)
+        except subprocess.TimeoutExpired:
+            hung.append(round(float(after), 2))
+            continue
+        if proc.returncode != 0 or proc.stdout.strip() != "interrupted" or proc.stderr:
+            bad.append((round(float(after), 2), proc.returncode, proc.stderr[-300:]))
+    assert hung == [] and bad == [], (hung, bad)
