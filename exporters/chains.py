@@ -15,7 +15,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from .model import WORLD, Collision, Dof, Inertial, Joint, Link, ModelError, Visual
-from .transforms import Pose, rotate
+from .transforms import Pose, compose, rotate
 
 DUMMY_MASS_FRACTION = 1e-6
 """Dummy link mass as a fraction of the child's: small enough not to change the
@@ -72,10 +72,6 @@ def _with_axis(d: Dof, axis) -> Dof:
     out.__dict__.update(d.__dict__)
     out.axis = axis
     return out
-
-
-def _marked(lk: FlatLink, dummy: bool) -> FlatLink:
-    return FlatLink(lk.name, lk.pose, lk.inertial, lk.visuals, lk.collisions, dummy)
 
 
 def expand(links: list[Link], joints: list[Joint]) -> tuple[list[FlatLink], list[FlatJoint]]:
@@ -135,27 +131,10 @@ def fold(flat_links: list[FlatLink], flat_joints: list[FlatJoint], groups: dict[
         scale = length_scale(flat_links)
 
     def frame(j) -> Pose:
-        return links[j.child].pose @ j.pose
+        return _frame(j, links)
 
     def through(chain: list[FlatJoint], centre: Pose) -> tuple[bool, list[Dof], str]:
-        """Whether every hinge of `chain` passes through `centre`; its DoFs in that frame."""
-        w, x, y, z = centre.quat
-        back = (w, -x, -y, -z)
-        dofs = []
-        for cj in chain:
-            if cj.dof is None:
-                raise ModelError([("", f"fixed joint {cj.name!r} inside a chain of DoFs")], source)
-            f = frame(cj)
-            u = rotate(f.quat, tuple(float(a) for a in cj.dof.axis))
-            if cj.dof.type == "hinge":
-                o = [a - b for a, b in zip(f.xyz, centre.xyz)]
-                n = math.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
-                miss = math.sqrt((o[1] * u[2] - o[2] * u[1]) ** 2 + (o[2] * u[0] - o[0] * u[2]) ** 2
-                                 + (o[0] * u[1] - o[1] * u[0]) ** 2) / n if n > 0 else math.nan
-                if miss > tolerance * scale:
-                    return False, [], f"joint {cj.name!r} misses it by {miss:.3g}"
-            dofs.append(_with_axis(cj.dof, rotate(back, u)))
-        return True, dofs, ""
+        return _through(chain, centre, links, tolerance * scale, source)
 
     def name_for(dofs: list[Dof], default: str) -> str:
         return dof_to_group.get(tuple(d.name for d in dofs), default)
@@ -201,6 +180,53 @@ def fold(flat_links: list[FlatLink], flat_joints: list[FlatJoint], groups: dict[
     out_links = [Link(lk.name, lk.pose, lk.inertial, lk.visuals, lk.collisions)
                  for lk in flat_links if not lk.dummy]
     return out_links, [out[c] for c in order]
+
+
+def _frame(j: FlatJoint, links: dict[str, FlatLink]) -> Pose:
+    """A joint's frame in the model frame."""
+    return links[j.child].pose @ j.pose
+
+
+def _through(chain: list[FlatJoint], centre: Pose, links: dict[str, FlatLink], tolerance: float,
+             source: str | None, want_dofs: bool = True) -> tuple[bool, list[Dof], str]:
+    """Whether every hinge of `chain` passes within `tolerance` of `centre`; its DoFs
+    in that frame (where wanted), or why not."""
+    w, x, y, z = centre.quat
+    back = (w, -x, -y, -z)
+    cx, cy, cz = centre.xyz
+    dofs = []
+    for cj in chain:
+        d = cj.dof
+        if d is None:
+            raise ModelError([("", f"fixed joint {cj.name!r} inside a chain of DoFs")], source)
+        xyz, q = compose(links[cj.child].pose, cj.pose)  # the joint's frame
+        a = d.axis
+        u = rotate(q, (float(a[0]), float(a[1]), float(a[2])))
+        if d.type == "hinge":
+            o0, o1, o2 = xyz[0] - cx, xyz[1] - cy, xyz[2] - cz
+            n = math.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
+            miss = math.sqrt((o1 * u[2] - o2 * u[1]) ** 2 + (o2 * u[0] - o0 * u[2]) ** 2
+                             + (o0 * u[1] - o1 * u[0]) ** 2) / n if n > 0 else math.nan
+            if miss > tolerance:
+                return False, [], f"joint {cj.name!r} misses it by {miss:.3g}"
+        if want_dofs:
+            dofs.append(_with_axis(d, rotate(back, u)))
+    return True, dofs, ""
+
+
+def _folds_alone(chain: list[FlatJoint], host: FlatJoint | None, links: dict[str, FlatLink], scale: float) -> bool:
+    """What fold says of `chain` (its dummies marked, nothing else) folded with only the
+    parent's joint `host` it may join: whether it becomes one joint."""
+    try:
+        ok, _, _ = _through(chain, _frame(chain[-1], links), links, 1e-9 * scale, None, want_dofs=False)
+        if ok and not _at_parents_centre(chain, links, {chain[0].parent: host} if host else {},
+                                         lambda j: _frame(j, links)):
+            return True
+        if host is None or host.dof is None:  # no joint to join, or a fixed one
+            return False
+        return _through(chain[:-1], _frame(host, links), links, 1e-9 * scale, None, want_dofs=False)[0]
+    except ModelError:  # a fixed joint inside the chain
+        return False
 
 
 def _at_parents_centre(chain, links, by_child, frame) -> bool:
@@ -312,14 +338,6 @@ def _unmark_unfoldable(flat_links: list[FlatLink], flat_joints: list[FlatJoint])
         chain.reverse()
         chains.append(chain)
     for chain in chains:
-        # Fold this chain alone, with the parent's joint it may join (see fold): only the
-        # links these joints move take part, the chain's own dummies marked.
-        own = {c.child for c in chain[:-1]}
-        host = by_child.get(chain[0].parent)
-        joints = chain + ([host] if host is not None else [])
-        alone = [_marked(links[c.child], c.child in own) for c in joints if c.child in links]
-        try:
-            fold(alone, joints, scale=scale)
-        except ModelError:
-            for name in own:
-                links[name].dummy = False
+        if not _folds_alone(chain, by_child.get(chain[0].parent), links, scale):
+            for c in chain[:-1]:
+                links[c.child].dummy = False

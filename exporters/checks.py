@@ -84,12 +84,14 @@ published insect and human models; numbers in mm and g read as SI give 10^-6 of 
 
 
 @collector_paused()
-def body_density(model: Model) -> float | None:
+def body_density(model: Model, moments: list | None = None) -> float | None:
     """Total mass over the total volume of the links' equivalent ellipsoids (the uniform
-    ellipsoid with each link's mass and principal moments); None where none has one."""
-    inertials = [lk.inertial for lk in model.links
-                 if lk.inertial is not None and lk.inertial.mass > 0 and math.isfinite(lk.inertial.mass)]
-    pairs = [(i.mass, e) for i, e in zip(inertials, principal_moments(inertials)) if e is not None]
+    ellipsoid with each link's mass and principal moments); None where none has one.
+    `moments`: principal_moments of every link's inertial, where the caller has them."""
+    if moments is None:
+        moments = principal_moments([lk.inertial for lk in model.links])
+    pairs = [(lk.inertial.mass, e) for lk, e in zip(model.links, moments)
+             if e is not None and lk.inertial.mass > 0 and math.isfinite(lk.inertial.mass)]
     if not pairs:
         return None
     mass = np.array([m for m, _ in pairs])
@@ -100,10 +102,10 @@ def body_density(model: Model) -> float | None:
     return float(mass[solid].sum()) / volume if volume > 0 else None
 
 
-def units_hint(model: Model, read_in: str) -> str | None:
+def units_hint(model: Model, read_in: str, moments: list | None = None) -> str | None:
     """One sentence when the model's numbers, read in units `read_in`, make a body no
     animal has, naming the --input-units that makes it plausible; None when plausible."""
-    rho = body_density(model)
+    rho = body_density(model, moments)
     lo, hi = PLAUSIBLE_DENSITY
     if rho is None or lo <= rho <= hi:
         return None
@@ -245,8 +247,24 @@ def _dof_problems(where: str, d, seen: set[str]) -> list[Problem]:
     return out
 
 
+def _plain_shape(g) -> bool:
+    """What _geometry_problems passes without a word, for the primitives (meshes go
+    through it, their files looked up once per path)."""
+    t = type(g)
+    if t is Sphere:
+        return g.radius > 0
+    if t is Box:
+        x, y, z = g.size
+        return x > 0 and y > 0 and z > 0
+    if t is Cylinder or t is Capsule:
+        return g.radius > 0 and g.length >= 0
+    return False
+
+
 @collector_paused()
-def model_problems(model: Model, check_files: bool = True) -> list[Problem]:
+def model_problems(model: Model, check_files: bool = True, moments: list | None = None) -> list[Problem]:
+    """Every problem of the model, each (where, what). `moments`: principal_moments of
+    every link's inertial, where the caller has them."""
     out: list[Problem] = []
     out += _unique("link", [lk.name for lk in model.links], "links")
     if any(lk.name == WORLD for lk in model.links):
@@ -261,18 +279,31 @@ def model_problems(model: Model, check_files: bool = True) -> list[Problem]:
             out += _dof_problems(f"joints[{i}].dofs[{k}]", d, seen_dof)
             seen_dof.add(d.name)
     inertials = [lk.inertial for lk in model.links]
-    moments = principal_moments(inertials)
+    if moments is None:
+        moments = principal_moments(inertials)
     sound = _sound_inertials(inertials, moments)
+    files: dict[tuple, list[Problem]] = {}  # a big model names the same few mesh files often
     for i, lk in enumerate(model.links):
         if lk.inertial is None:
             out.append((f"links[{i}].inertial", f"link {lk.name!r} has no inertial; give it a mass and inertia"))
         elif not sound[i]:
             out += inertial_problems(f"links[{i}].inertial", lk.inertial, moments[i])
         for kind, items in (("visuals", lk.visuals), ("collisions", lk.collisions)):
+            if not items:
+                continue
             for k, g in enumerate(items):
-                out += [(f"links[{i}].{kind}[{k}].geometry{field}", message)
-                        for field, message in _geometry_problems(g.geometry, check_files)]
-            if len(items) > 1 or (items and not items[0].name):
+                geometry = g.geometry
+                if _plain_shape(geometry):
+                    continue
+                if type(geometry) is Mesh and check_files:
+                    key = (geometry.path, geometry.scale)
+                    if key not in files:
+                        files[key] = _geometry_problems(geometry, check_files)
+                    found = files[key]
+                else:
+                    found = _geometry_problems(geometry, check_files)
+                out += [(f"links[{i}].{kind}[{k}].geometry{field}", message) for field, message in found]
+            if len(items) > 1 or not items[0].name:
                 out += _unique(kind[:-1], [g.name for g in items], f"links[{i}].{kind}")
     out += _tree_problems(model)
     link_names = {lk.name for lk in model.links}

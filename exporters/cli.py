@@ -6,7 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from .checks import model_problems, units_hint
+from .checks import model_problems, principal_moments, units_hint
+from .collector import collector_paused
 from .formats import FORMATS, format_of, output_units, read_model, write_model
 from .model import ModelError
 from .units import UNITS, units_named
@@ -30,11 +31,13 @@ def _read(args) -> object:
     return model
 
 
+@collector_paused()
 def _checked(args, model) -> None:
     """Refuse a model with problems (every one listed); for a sound one, say what reading
     changed or doubts (merged frames, units that make no animal). A failing input gets its
     one sentence alone."""
-    problems = model_problems(model)
+    moments = principal_moments([lk.inertial for lk in model.links])  # for the checks and the units hint
+    problems = model_problems(model, moments=moments)
     if problems:
         raise ModelError(problems, source=str(args.input))
     merged = model.meta.get("merged_massless_links")
@@ -42,7 +45,7 @@ def _checked(args, model) -> None:
         shown = ", ".join(f"{a} into {b}" for a, b in list(merged.items())[:5]) + (", ..." if len(merged) > 5 else "")
         print(f"scan2sim: note: {args.input}: {len(merged)} massless links held by fixed joints are frames, not "
               f"bodies, and were merged ({shown})", file=sys.stderr)
-    hint = units_hint(model, model.meta.get("source_units", "si"))
+    hint = units_hint(model, model.meta.get("source_units", "si"), moments)
     if hint:
         print(f"scan2sim: warning: {args.input}: {hint}", file=sys.stderr)
 

@@ -14,15 +14,18 @@ from pathlib import Path
 import numpy as np
 from lxml import etree
 
+from scan2sim.inputs import read_input_bytes
+
 from .chains import DOF_TYPES, FlatJoint, FlatLink, expand, fold, mark_dummies, merge_massless_fixed, merged_note
 from .files import relative_meshes, resolve_mesh_uri
 from .meta import NAMESPACE, Meta, extras_for, joint_groups
 from .model import (WORLD, Box, Capsule, Collision, Cylinder, Dof, Inertial, Material, Mesh, Model, ModelError,
                     Sphere, Visual)
+from .sdf_native import scan
 from .sidecar import read_muscles_sidecar
 from .transforms import IDENTITY, Pose
 from .units import SI, Units, from_units
-from .xmlsafe import FileReader, local, parse_numbers, parse_xml
+from .xmlsafe import FileReader, check_xml_bytes, local, parse_numbers, parse_xml_bytes
 from .xmlnum import element as _sub, number as _num, vector as _vec
 from .xmlwrite import write_xml_model
 
@@ -279,12 +282,7 @@ class _Reader(FileReader):
         if rel:
             self.fail(f"{where}/inertial/pose", "relative_to is not supported on inertials")
         mass = self.value(k, "mass", 1.0, f"{where}/inertial")
-        vals = self.values(k.get("inertia"), _INERTIA, f"{where}/inertial/inertia")
-        if pose.quat == (1.0, 0.0, 0.0, 0.0) and max(map(abs, vals)) < 1e300:
-            return Inertial(mass, pose.xyz, vals)  # what the rotation below gives for no rotation
-        # The tensor is about the inertial frame's axes: rotate it into the link's.
-        r = pose.rotation
-        return Inertial.from_tensor(mass, pose.xyz, r @ Inertial(mass, (0, 0, 0), vals).tensor @ r.T)
+        return _inertial(pose, mass, self.values(k.get("inertia"), _INERTIA, f"{where}/inertial/inertia"))
 
     def collision_friction(self, el, kids: dict) -> float | None:
         if "surface" not in kids:
@@ -309,6 +307,14 @@ class _Reader(FileReader):
         return None
 
 
+def _inertial(pose: Pose, mass: float, vals: tuple[float, ...]) -> Inertial:
+    if pose.quat == (1.0, 0.0, 0.0, 0.0) and max(map(abs, vals)) < 1e300:
+        return Inertial(mass, pose.xyz, vals)  # what the rotation below gives for no rotation
+    # The tensor is about the inertial frame's axes: rotate it into the link's.
+    r = pose.rotation
+    return Inertial.from_tensor(mass, pose.xyz, r @ Inertial(mass, (0, 0, 0), vals).tensor @ r.T)
+
+
 def _find_model(root, reader: _Reader):
     if local(root.tag) != "sdf":
         reader.fail("", f"the root element is <{local(root.tag)}>, not <sdf>; is this an SDF file?")
@@ -331,11 +337,18 @@ def read_sdf(path: str | Path, units: Units | None = None, allow_outside_paths: 
     system (SDF itself has none: a foreign file in mm and g needs MM_G)."""
     path = Path(path)
     reader = _Reader(path, Path(model_dir) if model_dir else path.parent, allow_outside_paths)
-    root = parse_xml(path, "SDF")
+    data = read_input_bytes(path, "SDF file", "model", error=ModelError)
+    check_xml_bytes(data, str(path), "SDF")
+    scanned = scan(data)
+    if scanned is not None:
+        try:
+            return _read_scanned(scanned, path, reader, units)
+        except ModelError:
+            pass  # the element reader below says what is wrong, in its words
+    root = parse_xml_bytes(data, str(path), "SDF")
     model_el = _find_model(root, reader)
     meta_el = model_el.find(f"{{{NAMESPACE}}}meta")
     meta = Meta.from_json(meta_el.text or "{}", reader.source) if meta_el is not None else None
-    file_units = units or (meta.units if meta else SI)
 
     # The model's own <pose> places it in a world; the Model keeps model-frame poses.
     link_els = model_el.findall("link")
@@ -381,25 +394,107 @@ def read_sdf(path: str | Path, units: Units | None = None, allow_outside_paths: 
                                         reader.pose(ck.get("pose"), f"{where}/collision")[0],
                                         reader.collision_friction(c, ck)))
         flat_links.append(FlatLink(name, IDENTITY, reader.inertial(first.get("inertial"), where), visuals, collisions))
+
+    def joints(link_poses):
+        return [_read_joint(el, k, reader, link_poses, world_links) for el, k in zip(joint_els, joint_kids)]
+
+    return _model(path, model_el.get("name"), meta, units, flat_links, raw_poses, joints, reader)
+
+
+def _model(path: Path, name: str | None, meta: Meta | None, units: Units | None, flat_links: list[FlatLink],
+           raw_poses: dict[str, tuple[Pose, str]], joints, reader: _Reader) -> Model:
+    """The Model from the links read, their poses as written, and `joints(link_poses)`,
+    whichever reader read them."""
+    file_units = units or (meta.units if meta else SI)
     link_poses = _resolve_link_poses(raw_poses, reader)
     for lk in flat_links:
         lk.pose = link_poses[lk.name]
-
-    flat_joints = [_read_joint(el, k, reader, link_poses, world_links) for el, k in zip(joint_els, joint_kids)]
+    flat_joints = joints(link_poses)
     _unlimit_tether(flat_joints, flat_links, reader)
     merged = {} if meta else merge_massless_fixed(flat_links, flat_joints)
     mark_dummies(flat_links, flat_joints, set(meta.dummy_links) if meta else None)
-    links, joints = fold(flat_links, flat_joints, meta.joint_dofs if meta else None, source=reader.source)
+    links, model_joints = fold(flat_links, flat_joints, meta.joint_dofs if meta else None, source=reader.source)
     if meta:
-        for j in joints:
+        for j in model_joints:
             for i, d in enumerate(j.dofs):
                 for key, value in meta.dof_extras.get(d.name, {}).items():
                     if key in _EXTRA_DOF_FIELDS:
                         setattr(j.dofs[i], key, float(value))
     muscles, wraps = read_muscles_sidecar(path)
-    model = Model(model_el.get("name") or path.stem, links, joints,
+    model = Model(name or path.stem, links, model_joints,
                   muscles, {"source": str(path), "source_units": file_units.name, **merged_note(merged)}, wraps)
     return from_units(model, file_units)
+
+
+def _scanned_geometry(g: tuple, reader: _Reader, where: str):
+    kind = g[0]
+    if kind == "mesh":
+        if not g[1]:
+            reader.fail(where, "mesh has no <uri>")
+        return Mesh(reader.mesh_path(g[1], f"{where}/uri"), tuple(g[2]) if g[2] is not None else (1.0, 1.0, 1.0))
+    if kind == "box":
+        return Box(g[1])
+    if kind == "sphere":
+        return Sphere(g[1])
+    return (Cylinder if kind == "cylinder" else Capsule)(g[1], g[2])
+
+
+def _scanned_material(colours: tuple | None, name: str | None) -> Material | None:
+    """As _Reader.material: the first of diffuse and ambient with 3 or 4 numbers."""
+    for vals in colours or ():
+        if vals is not None and len(vals) in (3, 4):
+            return Material(f"{name}_material", tuple((list(vals) + [1.0])[:4]))
+    return None
+
+
+def _read_scanned(scanned: tuple, path: Path, reader: _Reader, units: Units | None) -> Model:
+    """The Model from what sdf_scan.c read (see its header for the tuples), built as
+    the element reader builds it. Any ModelError sends the file to that reader."""
+    model_name, meta_text, links, joint_recs = scanned
+    meta = Meta.from_json(meta_text or "{}", reader.source) if meta_text is not None else None
+    children = {j[3] for j in joint_recs}
+    world_links = {lk[0] for lk in links if lk[0] == WORLD and lk[0] not in children and not lk[4] and not lk[5]
+                   and (lk[3][1] if lk[3] is not None and lk[3][1] is not None else 0.0) <= 0.0}
+    flat_links: list[FlatLink] = []
+    raw_poses: dict[str, tuple[Pose, str]] = {}
+    for name, pose, rel, inertial, visual_recs, collision_recs in links:
+        if name in world_links:
+            continue
+        raw_poses[name] = (pose, rel)
+        visuals = [Visual(vname or f"{name}_visual_{k}", _scanned_geometry(g, reader, f"link {name!r}/visual"),
+                          vpose, _scanned_material(colours, vname))
+                   for k, (vname, vpose, g, colours) in enumerate(visual_recs)]
+        collisions = [Collision(cname or f"{name}_collision_{k}",
+                                _scanned_geometry(g, reader, f"link {name!r}/collision"), cpose, friction)
+                      for k, (cname, cpose, g, friction) in enumerate(collision_recs)]
+        if inertial is not None:
+            ipose, mass, vals = inertial
+            inertial = _inertial(ipose, 1.0 if mass is None else mass, vals)
+        flat_links.append(FlatLink(name, IDENTITY, inertial, visuals, collisions))
+
+    def joints(link_poses):
+        return [_scanned_joint(rec, reader, link_poses, world_links) for rec in joint_recs]
+
+    return _model(path, model_name, meta, units, flat_links, raw_poses, joints, reader)
+
+
+def _scanned_joint(rec: tuple, reader: _Reader, link_poses: dict[str, Pose], world_links: set[str]) -> FlatJoint:
+    name, kind, parent, child, pose, rel, axis = rec
+    where = f"joint {name!r}"
+    if kind not in DOF_TYPES:
+        reader.fail(where, f"type {kind!r} is not supported")
+    parent = WORLD if parent in world_links else parent
+    _check_ends(parent, child, link_poses, reader, where)
+    pose = _joint_pose(pose, rel, child, link_poses, reader, where)
+    dof_type = DOF_TYPES[kind]
+    if dof_type is None:
+        return FlatJoint(name, parent, child, pose, None)
+    if axis is None or axis[0] is None:
+        reader.fail(where, "has no <axis><xyz>")
+    xyz, expressed, use_parent_model, limit, dynamics = axis
+    axis = _joint_axis(xyz, expressed, use_parent_model.lower() in ("true", "1"), name, child, pose, link_poses,
+                       reader, where)
+    return FlatJoint(name, parent, child, pose, _dof(name, kind, dof_type, axis, limit, dynamics))
 
 
 def _resolve_link_poses(raw: dict[str, tuple[Pose, str]], reader: _Reader) -> dict[str, Pose]:
@@ -426,6 +521,46 @@ def _resolve_link_poses(raw: dict[str, tuple[Pose, str]], reader: _Reader) -> di
     return out
 
 
+def _check_ends(parent: str, child: str, link_poses: dict[str, Pose], reader: _Reader, where: str) -> None:
+    if (parent != WORLD and parent not in link_poses) or (child != WORLD and child not in link_poses):
+        for role, link in (("parent", parent), ("child", child)):
+            if link != WORLD and link not in link_poses:
+                reader.fail(f"{where}/{role}", f"names link {link!r}, which does not exist in this model")
+
+
+def _joint_pose(pose: Pose, rel: str, child: str, link_poses: dict[str, Pose], reader: _Reader, where: str) -> Pose:
+    """A joint's pose relative to its child link, from the pose written relative to `rel`."""
+    if rel in ("", child):
+        return pose
+    if rel in link_poses:
+        return link_poses[child].inverse() @ link_poses[rel] @ pose
+    if rel == "__model__":
+        return link_poses[child].inverse() @ pose
+    reader.fail(f"{where}/pose", f"relative_to names {rel!r}, which is not a link of this model")
+
+
+def _joint_axis(axis, expressed: str, use_parent_model: bool, name: str, child: str, pose: Pose,
+                link_poses: dict[str, Pose], reader: _Reader, where: str):
+    """The axis in the joint frame, from the axis written in the frame `expressed` names."""
+    if expressed == "__model__" or use_parent_model:
+        return (link_poses[child] @ pose).rotation.T @ np.array(axis)
+    if expressed and expressed not in ("", name):
+        if expressed not in link_poses:
+            reader.fail(f"{where}/axis/xyz", f"expressed_in names {expressed!r}, which is not a link of this model")
+        return (link_poses[child] @ pose).rotation.T @ link_poses[expressed].rotation @ np.array(axis)
+    return axis
+
+
+def _dof(name: str, kind: str, dof_type: str, axis, limit: tuple[float, ...], dynamics: tuple[float, ...]) -> Dof:
+    lower, upper, effort, velocity = limit
+    limited = kind != "continuous" and abs(lower) < UNLIMITED and abs(upper) < UNLIMITED
+    damping, stiffness, reference, friction = dynamics
+    return Dof(name, dof_type, (float(axis[0]), float(axis[1]), float(axis[2])),
+               lower if limited else None, upper if limited else None,
+               None if effort < 0 else effort, None if velocity < 0 else velocity,
+               damping=damping, stiffness=stiffness, spring_reference=reference, friction=friction)
+
+
 def _read_joint(el, kids: dict, reader: _Reader, link_poses: dict[str, Pose], world_links: set[str]) -> FlatJoint:
     name = el.get("name") or ""
     where = f"joint {name!r}"
@@ -439,18 +574,9 @@ def _read_joint(el, kids: dict, reader: _Reader, link_poses: dict[str, Pose], wo
     child = _text(kids.get("child"))
     if parent in world_links:
         parent = WORLD
-    if (parent != WORLD and parent not in link_poses) or (child != WORLD and child not in link_poses):
-        for role, link in (("parent", parent), ("child", child)):
-            if link != WORLD and link not in link_poses:
-                reader.fail(f"{where}/{role}", f"names link {link!r}, which does not exist in this model")
+    _check_ends(parent, child, link_poses, reader, where)
     pose, rel = reader.pose(kids.get("pose"), where)
-    if rel not in ("", child):
-        if rel in link_poses:
-            pose = link_poses[child].inverse() @ link_poses[rel] @ pose
-        elif rel == "__model__":
-            pose = link_poses[child].inverse() @ pose
-        else:
-            reader.fail(f"{where}/pose", f"relative_to names {rel!r}, which is not a link of this model")
+    pose = _joint_pose(pose, rel, child, link_poses, reader, where)
     dof_type = DOF_TYPES[kind]
     if dof_type is None:
         return FlatJoint(name, parent, child, pose, None)
@@ -460,22 +586,12 @@ def _read_joint(el, kids: dict, reader: _Reader, link_poses: dict[str, Pose], wo
         reader.fail(where, "has no <axis><xyz>; give the axis it moves about")
     xyz_el = ak["xyz"]
     axis = reader.floats(xyz_el, 3, f"{where}/axis/xyz")
-    expressed = xyz_el.get("expressed_in", "")
-    use_parent_model = _text(ak.get("use_parent_model_frame")).lower() in ("true", "1")
-    if expressed == "__model__" or use_parent_model:
-        axis = (link_poses[child] @ pose).rotation.T @ np.array(axis)
-    elif expressed and expressed not in ("", name):
-        if expressed not in link_poses:
-            reader.fail(f"{where}/axis/xyz", f"expressed_in names {expressed!r}, which is not a link of this model")
-        axis = (link_poses[child] @ pose).rotation.T @ link_poses[expressed].rotation @ np.array(axis)
-    lower, upper, effort, velocity = reader.values(ak.get("limit"), _LIMIT, f"{where}/axis/limit")
-    limited = kind != "continuous" and abs(lower) < UNLIMITED and abs(upper) < UNLIMITED
-    damping, stiffness, reference, friction = reader.values(ak.get("dynamics"), _DYNAMICS, f"{where}/axis/dynamics")
-    dof = Dof(name, dof_type, (float(axis[0]), float(axis[1]), float(axis[2])),
-              lower if limited else None, upper if limited else None,
-              None if effort < 0 else effort, None if velocity < 0 else velocity,
-              damping=damping, stiffness=stiffness, spring_reference=reference, friction=friction)
-    return FlatJoint(name, parent, child, pose, dof)
+    axis = _joint_axis(axis, xyz_el.get("expressed_in", ""),
+                       _text(ak.get("use_parent_model_frame")).lower() in ("true", "1"), name, child, pose,
+                       link_poses, reader, where)
+    limit = reader.values(ak.get("limit"), _LIMIT, f"{where}/axis/limit")
+    dynamics = reader.values(ak.get("dynamics"), _DYNAMICS, f"{where}/axis/dynamics")
+    return FlatJoint(name, parent, child, pose, _dof(name, kind, dof_type, axis, limit, dynamics))
 
 
 def _unlimit_tether(flat_joints: list[FlatJoint], flat_links: list[FlatLink], reader: _Reader) -> None:

@@ -107,6 +107,32 @@ def _matrix_rpy(m) -> tuple[float, float, float]:
 _IDENTITY_QUAT = (1.0, 0.0, 0.0, 0.0)
 
 
+def _unit(w: float, x: float, y: float, z: float) -> tuple[float, float, float, float]:
+    """The unit quaternion with w >= 0 that Pose keeps for (w, x, y, z)."""
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    if not math.isfinite(n) or n == 0:
+        raise ValueError(f"quaternion {(w, x, y, z)} has no direction")
+    if w < 0:
+        n = -n
+    return (w / n, x / n, y / n, z / n)
+
+
+def compose(a: "Pose", b: "Pose") -> tuple[tuple[float, float, float], tuple[float, float, float, float]]:
+    """The position and quaternion of a @ b, without making the Pose (for loops that
+    only look at a frame)."""
+    aq, bq = a.quat, b.quat
+    t = rotate(aq, b.xyz)
+    xyz = (a.xyz[0] + t[0], a.xyz[1] + t[1], a.xyz[2] + t[2])
+    if bq == _IDENTITY_QUAT:
+        return xyz, aq
+    if aq == _IDENTITY_QUAT:
+        return xyz, bq
+    return xyz, _unit(aq[0] * bq[0] - aq[1] * bq[1] - aq[2] * bq[2] - aq[3] * bq[3],
+                      aq[0] * bq[1] + aq[1] * bq[0] + aq[2] * bq[3] - aq[3] * bq[2],
+                      aq[0] * bq[2] - aq[1] * bq[3] + aq[2] * bq[0] + aq[3] * bq[1],
+                      aq[0] * bq[3] + aq[1] * bq[2] - aq[2] * bq[1] + aq[3] * bq[0])
+
+
 def _made(xyz: tuple[float, float, float], quat: tuple[float, float, float, float]) -> "Pose":
     """A Pose from floats already checked and a quaternion already unit with w >= 0
     (another pose's, or its conjugate), without normalising again."""
@@ -126,12 +152,7 @@ class Pose:
     def __post_init__(self):
         object.__setattr__(self, "xyz", tuple(float(v) for v in self.xyz))
         w, x, y, z = (float(v) for v in self.quat)
-        n = math.sqrt(w * w + x * x + y * y + z * z)
-        if not math.isfinite(n) or n == 0:
-            raise ValueError(f"quaternion {self.quat} has no direction")
-        if w < 0:
-            n = -n
-        object.__setattr__(self, "quat", (w / n, x / n, y / n, z / n))
+        object.__setattr__(self, "quat", _unit(w, x, y, z))
 
     # Immutable: copies may share it (deep-copying a big model copies no poses).
     def __copy__(self) -> "Pose":
@@ -171,17 +192,7 @@ class Pose:
         return m
 
     def __matmul__(self, other: "Pose") -> "Pose":
-        a, b = self.quat, other.quat
-        t = rotate(a, other.xyz)
-        xyz = (self.xyz[0] + t[0], self.xyz[1] + t[1], self.xyz[2] + t[2])
-        if b == _IDENTITY_QUAT:
-            return _made(xyz, a)
-        if a == _IDENTITY_QUAT:
-            return _made(xyz, b)
-        return Pose(xyz, (a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
-                          a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
-                          a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
-                          a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0]))
+        return _made(*compose(self, other))
 
     def inverse(self) -> "Pose":
         w, x, y, z = self.quat

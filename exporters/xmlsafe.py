@@ -42,13 +42,19 @@ def _decoded(data: bytes) -> str:
         return data.decode("latin-1")
 
 
-def parse_xml_bytes(data: bytes, source: str, what: str = "XML") -> etree._Element:
+def check_xml_bytes(data: bytes, source: str, what: str = "XML") -> None:
+    """Refuse what no parser may see: too many bytes, a DOCTYPE or ENTITY declaration
+    in whatever encoding the document declares."""
     if len(data) > MAX_BYTES:
         raise ModelError(f"{source}: {what} file is {len(data)} bytes, over the {MAX_BYTES} byte limit")
     text = _decoded(data).lower()
     if "<!doctype" in text or "<!entity" in text:
         raise ModelError(f"{source}: {what} files with a DOCTYPE or ENTITY declaration are refused "
                          "(they can read local files or expand without bound); remove the declaration")
+
+
+def parse_xml_bytes(data: bytes, source: str, what: str = "XML") -> etree._Element:
+    check_xml_bytes(data, source, what)
     parser = etree.XMLParser(resolve_entities=False, no_network=True, load_dtd=False, dtd_validation=False,
                              huge_tree=False, remove_comments=True, remove_pis=True)
     try:

@@ -19,7 +19,7 @@ CACHE=${SCAN2SIM_CACHE:-$HOME/.cache/scan2sim}
 mkdir -p "$CACHE/wheels"
 
 need_apt=()
-for pkg in libsdformat-dev liburdfdom-tools gcc g++ pkg-config ffmpeg libxi6 libxxf86vm1 libxfixes3 libxrender1 libgl1 libxkbcommon0 libsm6; do
+for pkg in libsdformat-dev liburdfdom-tools gcc g++ pkg-config libxml2-dev ffmpeg libxi6 libxxf86vm1 libxfixes3 libxrender1 libgl1 libxkbcommon0 libsm6; do
   dpkg -s "$pkg" >/dev/null 2>&1 || need_apt+=("$pkg")
 done
 if [ ${#need_apt[@]} -gt 0 ]; then
@@ -38,8 +38,10 @@ if [ ! -f .venv/.scan2sim-$(stamp) ]; then
   .venv/bin/pip install -q -e ".[mesh,sim,test]"
   rm -f .venv/.scan2sim-*; touch .venv/.scan2sim-$(stamp)
 fi
-# MuJoCo's step loop in C (built on first use otherwise; cached per MuJoCo version).
+# MuJoCo's step loop in C (built on first use otherwise; cached per MuJoCo version) and
+# the SDF scanner (against libxml2; cached per Python).
 SCAN2SIM_CACHE="$CACHE" .venv/bin/python -m scan2sim.headless.engines.mujoco_native >/dev/null
+SCAN2SIM_CACHE="$CACHE" .venv/bin/python -m scan2sim.exporters.sdf_native >/dev/null
 
 # Each bpy venv has the numpy its Blender ships (1.26 up to 5.0, 2.x from 5.1), so scan2sim
 # goes in without its own dependency resolution.
@@ -54,6 +56,7 @@ blender_venv() {
   "$dir/bin/pip" install -q --find-links "$CACHE/wheels" "bpy==$version" $numpy \
     lxml trimesh jsonschema pyyaml tqdm h5py pytest hypothesis
   "$dir/bin/pip" install -q --no-deps -e .
+  SCAN2SIM_CACHE="$CACHE" "$dir/bin/python" -m scan2sim.exporters.sdf_native >/dev/null
   rm -f "$dir"/.scan2sim-*; touch "$dir/.scan2sim-$(stamp)-$version"
 }
 

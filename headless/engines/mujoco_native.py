@@ -10,23 +10,16 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
-import os
-import shutil
 import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
 import mujoco
 
+from scan2sim import native
+
 SOURCE = Path(__file__).with_name("mujoco_loop.c")
 _loaded: dict[str, object] = {}
-
-
-def cache_dir() -> Path:
-    root = os.environ.get("SCAN2SIM_CACHE") or os.path.join(os.environ.get("XDG_CACHE_HOME") or
-                                                             os.path.expanduser("~/.cache"), "scan2sim")
-    return Path(root) / "native"
 
 
 def _mujoco_dir() -> Path:
@@ -35,24 +28,12 @@ def _mujoco_dir() -> Path:
 
 def _library_path() -> Path:
     key = hashlib.sha256(SOURCE.read_bytes() + mujoco.__version__.encode() + sys.platform.encode()).hexdigest()[:16]
-    return cache_dir() / f"mujoco_loop-{mujoco.__version__}-{key}.so"
+    return native.cache_dir() / f"mujoco_loop-{mujoco.__version__}-{key}.so"
 
 
 def build() -> Path:
     """Compile the loop (atomically: a half-built library never has the cached name)."""
-    out = _library_path()
-    if out.exists():
-        return out
-    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
-    if cc is None:
-        raise OSError("no C compiler (cc) found")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=out.parent) as tmp:
-        part = Path(tmp) / out.name
-        subprocess.run([cc, "-O2", "-shared", "-fPIC", "-std=c11", "-I", str(_mujoco_dir() / "include"), str(SOURCE),
-                        "-o", str(part)], check=True, capture_output=True, text=True)
-        os.replace(part, out)
-    return out
+    return native.compile_shared(SOURCE, _library_path(), ["-I", str(_mujoco_dir() / "include")])
 
 
 def _address(fn) -> int:
@@ -63,7 +44,7 @@ def _functions():
     if "fns" in _loaded:
         return _loaded["fns"]
     fns = None
-    if os.environ.get("SCAN2SIM_NATIVE", "1") != "0":
+    if native.enabled():
         try:
             lib = ctypes.CDLL(str(build()))
             # The MuJoCo that Python loaded (same file: dlopen returns the loaded copy).
