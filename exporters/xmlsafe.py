@@ -42,13 +42,34 @@ def _decoded(data: bytes) -> str:
         return data.decode("latin-1")
 
 
+_ASCII_COMPATIBLE = {"utf-8", "utf8", "us-ascii", "ascii", "iso-8859-1", "latin-1", "latin1", "windows-1252",
+                     "cp1252"}
+
+
+def _ascii_compatible(data: bytes) -> bool:
+    """No byte-order mark or UTF-16/32 pattern, and a declared encoding (if any) that
+    writes ASCII as ASCII."""
+    if data[:2] in (b"\xff\xfe", b"\xfe\xff") or data[:4] in (b"\x00\x00\xfe\xff", b"<\x00?\x00", b"<\x00\x00\x00",
+                                                             b"\x00<\x00?", b"\x00\x00\x00<"):
+        return False
+    m = _DECL.match(data[3:200] if data.startswith(b"\xef\xbb\xbf") else data[:200])
+    return m is None or m.group(1).decode().lower() in _ASCII_COMPATIBLE
+
+
 def check_xml_bytes(data: bytes, source: str, what: str = "XML") -> None:
     """Refuse what no parser may see: too many bytes, a DOCTYPE or ENTITY declaration
     in whatever encoding the document declares."""
     if len(data) > MAX_BYTES:
         raise ModelError(f"{source}: {what} file is {len(data)} bytes, over the {MAX_BYTES} byte limit")
-    text = _decoded(data).lower()
-    if "<!doctype" in text or "<!entity" in text:
+    # In an ASCII-compatible encoding the declaration's bytes are its ASCII letters: no
+    # need to decode a big file to look for them.
+    if _ascii_compatible(data):
+        low = data.lower()
+        declared = b"<!doctype" in low or b"<!entity" in low
+    else:
+        text = _decoded(data).lower()
+        declared = "<!doctype" in text or "<!entity" in text
+    if declared:
         raise ModelError(f"{source}: {what} files with a DOCTYPE or ENTITY declaration are refused "
                          "(they can read local files or expand without bound); remove the declaration")
 
