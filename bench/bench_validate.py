@@ -31,8 +31,10 @@ COMMAND = "from scan2sim.cli import main; import sys; sys.exit(main(['validate',
 def run(path: Path, env: dict) -> tuple[float, float, float]:
     """Wall s, user + system CPU s and peak RSS (GB) of one validate in a fresh process."""
     t = time.perf_counter()
-    child = subprocess.Popen([sys.executable, "-c", COMMAND, str(path)], env=env, stdout=subprocess.DEVNULL,
-                             stderr=subprocess.PIPE)
+    # From the model's folder: `python -c` puts the working directory first on the path,
+    # and the repository's own scan2sim/ there would shadow the baseline's.
+    child = subprocess.Popen([sys.executable, "-c", COMMAND, str(path)], env=env, cwd=path.parent,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     err = child.stderr.read()
     _, status, usage = os.wait4(child.pid, 0)
     child.returncode = os.waitstatus_to_exitcode(status)
