@@ -137,6 +137,8 @@ def fold(flat_links: list[FlatLink], flat_joints: list[FlatJoint], groups: dict[
         return _through(chain, centre, links, tolerance * scale, source)
 
     def name_for(dofs: list[Dof], default: str) -> str:
+        if not dof_to_group:  # foreign files: every joint keeps its name
+            return default
         return dof_to_group.get(tuple(d.name for d in dofs), default)
 
     out: dict[str, Joint] = {}
@@ -254,14 +256,16 @@ def merge_massless_fixed(flat_links: list[FlatLink], flat_joints: list[FlatJoint
     do; its parent, or for a massless root its only child. Its shapes move along (link
     poses are in the model frame, so nothing moves in the world) and its other joints
     hang from the link it merged into. Changes the lists in place; {merged: into}."""
+    def massless(lk: FlatLink) -> bool:
+        return lk.inertial is None or not lk.inertial.mass > 0
+
+    if not any(massless(lk) for lk in flat_links):
+        return {}
     links = {lk.name: lk for lk in flat_links}
     by_child = {j.child: j for j in flat_joints}
     children: dict[str, list[FlatJoint]] = {}
     for j in flat_joints:
         children.setdefault(j.parent, []).append(j)
-
-    def massless(lk: FlatLink) -> bool:
-        return lk.inertial is None or not lk.inertial.mass > 0
 
     merged: dict[str, str] = {}
     removed_joints: set[int] = set()
@@ -308,6 +312,10 @@ def mark_dummies(flat_links: list[FlatLink], flat_joints: list[FlatJoint], names
     # Only massless, shapeless links can be dummies; their joints are gathered alone.
     candidates = {lk.name for lk in flat_links if (lk.inertial is None or lk.inertial.mass <= 0)
                   and not lk.visuals and not lk.collisions}
+    if not candidates:
+        for lk in flat_links:
+            lk.dummy = False
+        return
     incoming: dict[str, list[FlatJoint]] = {}
     outgoing: dict[str, list[FlatJoint]] = {}
     if candidates:

@@ -174,6 +174,10 @@ def _tree_problems(model: Model) -> list[Problem]:
     parent = {j.child: j.parent for j in model.joints}
     settled: set[str] = set()
     for lk in model.links:
+        up = parent.get(lk.name, WORLD)
+        if up == WORLD or up in settled:  # a root, or hangs from a link already walked
+            settled.add(lk.name)
+            continue
         seen, cur = {lk.name: 0}, lk.name
         while cur in parent and parent[cur] != WORLD and cur not in settled:
             cur = parent[cur]
@@ -283,10 +287,12 @@ def model_problems(model: Model, check_files: bool = True, moments: list | None 
         moments = principal_moments(inertials)
     sound = _sound_inertials(inertials, moments)
     files: dict[tuple, list[Problem]] = {}  # a big model names the same few mesh files often
-    for i, lk in enumerate(model.links):
+    for i, (lk, ok) in enumerate(zip(model.links, sound)):
+        if ok and not lk.visuals and not lk.collisions:
+            continue
         if lk.inertial is None:
             out.append((f"links[{i}].inertial", f"link {lk.name!r} has no inertial; give it a mass and inertia"))
-        elif not sound[i]:
+        elif not ok:
             out += inertial_problems(f"links[{i}].inertial", lk.inertial, moments[i])
         for kind, items in (("visuals", lk.visuals), ("collisions", lk.collisions)):
             if not items:

@@ -502,6 +502,10 @@ def _resolve_link_poses(raw: dict[str, tuple[Pose, str]], reader: _Reader) -> di
     long chain of links each relative to the last must not exhaust the stack)."""
     out: dict[str, Pose] = {}
     for start in raw:
+        pose, rel = raw[start]
+        if rel in ("", "__model__") or (rel in out and start not in out):  # written in a frame already placed
+            out[start] = pose if rel in ("", "__model__") else out[rel] @ pose
+            continue
         path, on_path, name = [], set(), start
         while name not in out:
             pose, rel = raw[name]
@@ -598,6 +602,8 @@ def _unlimit_tether(flat_joints: list[FlatJoint], flat_links: list[FlatLink], re
     """PyBullet reads lower > upper as 'no limit', and NeuroMechFly's tether (world ->
     prismatic -> prismatic -> hinge) relies on it. Accept that on the tether chain from
     the world through massless links only; anywhere else it is an error."""
+    if not any(j.dof is not None and j.dof.limited and j.dof.lower > j.dof.upper for j in flat_joints):
+        return
     by_child = {j.child: j for j in flat_joints}
     massless = {lk.name for lk in flat_links if lk.inertial is None or lk.inertial.mass <= 0}
     top: dict[str, str] = {}

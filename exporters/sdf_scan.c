@@ -403,12 +403,14 @@ static const char *TAGS[] = {
 /* The tag's id, by its length and first letter before any string comparison (this
  * runs once per element). */
 #define N_TAGS ((int)(sizeof TAGS / sizeof *TAGS))
-static size_t TAG_LEN[N_TAGS];
+#define LONGEST 24
+static unsigned char BY_LENGTH[LONGEST + 1][N_TAGS];  /* the tags of each length, T_OTHER-ended */
 
 static enum tag tag_of(const xmlChar *name) {
     size_t n = strlen((const char *)name);
-    for (int t = T_OTHER + 1; t < N_TAGS; t++)
-        if (TAG_LEN[t] == n && TAGS[t][0] == (char)name[0] && memcmp(TAGS[t], name, n) == 0) return (enum tag)t;
+    if (n > LONGEST) return T_OTHER;
+    for (const unsigned char *t = BY_LENGTH[n]; *t; t++)
+        if (TAGS[*t][0] == (char)name[0] && memcmp(TAGS[*t], name, n) == 0) return (enum tag)*t;
     return T_OTHER;
 }
 
@@ -945,7 +947,11 @@ static PyMethodDef methods[] = {
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_sdf_scan", NULL, -1, methods, NULL, NULL, NULL, NULL};
 
 PyMODINIT_FUNC PyInit__sdf_scan(void) {
-    for (int t = 0; t < N_TAGS; t++) TAG_LEN[t] = strlen(TAGS[t]);
+    int count[LONGEST + 1] = {0};
+    for (int t = T_OTHER + 1; t < N_TAGS; t++) {
+        size_t n = strlen(TAGS[t]);
+        BY_LENGTH[n][count[n]++] = (unsigned char)t;
+    }
     NAME_XYZ = PyUnicode_InternFromString("xyz");
     NAME_QUAT = PyUnicode_InternFromString("quat");
     if (!NAME_XYZ || !NAME_QUAT) return NULL;
