@@ -426,9 +426,10 @@ def _model(path: Path, name: str | None, meta: Meta | None, units: Units | None,
     return from_units(model, file_units)
 
 
-def _scanned_geometry(g: tuple, reader: _Reader, where: str):
+def _scanned_geometry(g: tuple, reader: _Reader, link: str, role: str):
     kind = g[0]
     if kind == "mesh":
+        where = f"link {link!r}/{role}/geometry/mesh"
         if not g[1]:
             reader.fail(where, "mesh has no <uri>")
         return Mesh(reader.mesh_path(g[1], f"{where}/uri"), tuple(g[2]) if g[2] is not None else (1.0, 1.0, 1.0))
@@ -461,11 +462,11 @@ def _read_scanned(scanned: tuple, path: Path, reader: _Reader, units: Units | No
         if name in world_links:
             continue
         raw_poses[name] = (pose, rel)
-        visuals = [Visual(vname or f"{name}_visual_{k}", _scanned_geometry(g, reader, f"link {name!r}/visual"),
+        visuals = [Visual(vname or f"{name}_visual_{k}", _scanned_geometry(g, reader, name, "visual"),
                           vpose, _scanned_material(colours, vname))
                    for k, (vname, vpose, g, colours) in enumerate(visual_recs)]
         collisions = [Collision(cname or f"{name}_collision_{k}",
-                                _scanned_geometry(g, reader, f"link {name!r}/collision"), cpose, friction)
+                                _scanned_geometry(g, reader, name, "collision"), cpose, friction)
                       for k, (cname, cpose, g, friction) in enumerate(collision_recs)]
         if inertial is not None:
             ipose, mass, vals = inertial
@@ -480,21 +481,24 @@ def _read_scanned(scanned: tuple, path: Path, reader: _Reader, units: Units | No
 
 def _scanned_joint(rec: tuple, reader: _Reader, link_poses: dict[str, Pose], world_links: set[str]) -> FlatJoint:
     name, kind, parent, child, pose, rel, axis = rec
-    where = f"joint {name!r}"
-    if kind not in DOF_TYPES:
-        reader.fail(where, f"type {kind!r} is not supported")
-    parent = WORLD if parent in world_links else parent
-    _check_ends(parent, child, link_poses, reader, where)
-    pose = _joint_pose(pose, rel, child, link_poses, reader, where)
-    dof_type = DOF_TYPES[kind]
+    dof_type = DOF_TYPES.get(kind, False)
+    if dof_type is False:
+        reader.fail(f"joint {name!r}", f"type {kind!r} is not supported")
+    if parent in world_links:
+        parent = WORLD
+    if not ((parent == WORLD or parent in link_poses) and (child == WORLD or child in link_poses)):
+        _check_ends(parent, child, link_poses, reader, f"joint {name!r}")
+    if rel and rel != child:
+        pose = _joint_pose(pose, rel, child, link_poses, reader, f"joint {name!r}")
     if dof_type is None:
         return FlatJoint(name, parent, child, pose, None)
     if axis is None or axis[0] is None:
-        reader.fail(where, "has no <axis><xyz>")
+        reader.fail(f"joint {name!r}", "has no <axis><xyz>")
     xyz, expressed, use_parent_model, limit, dynamics = axis
-    axis = _joint_axis(xyz, expressed, use_parent_model.lower() in ("true", "1"), name, child, pose, link_poses,
-                       reader, where)
-    return FlatJoint(name, parent, child, pose, _dof(name, kind, dof_type, axis, limit, dynamics))
+    use_parent_model = bool(use_parent_model) and use_parent_model.lower() in ("true", "1")
+    if expressed or use_parent_model:
+        xyz = _joint_axis(xyz, expressed, use_parent_model, name, child, pose, link_poses, reader, f"joint {name!r}")
+    return FlatJoint(name, parent, child, pose, _dof(name, kind, dof_type, xyz, limit, dynamics))
 
 
 def _resolve_link_poses(raw: dict[str, tuple[Pose, str]], reader: _Reader) -> dict[str, Pose]:

@@ -456,6 +456,16 @@ static void reset_joint(state *s) {
     }
 }
 
+/* A link's or joint's pose: its frame (relative_to) kept, any other attribute declined. */
+static void placed_pose(state *s, int nattrs, const xmlChar **attrs, PyObject **rel, enum slot slot) {
+    if (!only_attributes(nattrs, attrs, "relative_to")) {
+        decline(s);
+        return;
+    }
+    set(rel, attribute(nattrs, attrs, "relative_to"));
+    push(s, R_POSE, slot);
+}
+
 static const enum tag INERTIA[] = {T_IXX, T_IYY, T_IZZ, T_IXY, T_IXZ, T_IYZ};
 static const enum tag LIMIT[] = {T_LOWER, T_UPPER, T_EFFORT, T_VELOCITY};
 static const enum tag DYNAMICS[] = {T_DAMPING, T_SPRING_STIFFNESS, T_SPRING_REFERENCE, T_FRICTION};
@@ -520,12 +530,7 @@ static void start(void *ctx, const xmlChar *local, const xmlChar *prefix, const 
         }
         break;
     case R_LINK:
-        if (t == T_POSE && first_of(p, t)) {
-            if (!only_attributes(nattrs, attrs, "relative_to")) { decline(s); return; }
-            set(&s->l_rel, attribute(nattrs, attrs, "relative_to"));
-            push(s, R_POSE, S_LINK_POSE);
-            return;
-        }
+        if (t == T_POSE && first_of(p, t)) { placed_pose(s, nattrs, attrs, &s->l_rel, S_LINK_POSE); return; }
         if (t == T_INERTIAL && first_of(p, t)) {
             s->has_inertial = 1;
             s->i_mass = NAN;
@@ -593,12 +598,7 @@ static void start(void *ctx, const xmlChar *local, const xmlChar *prefix, const 
     case R_JOINT:
         if (t == T_PARENT && first_of(p, t)) { push(s, R_TEXT, S_PARENT); return; }
         if (t == T_CHILD && first_of(p, t)) { push(s, R_TEXT, S_CHILD); return; }
-        if (t == T_POSE && first_of(p, t)) {
-            if (!only_attributes(nattrs, attrs, "relative_to")) { decline(s); return; }
-            set(&s->j_rel, attribute(nattrs, attrs, "relative_to"));
-            push(s, R_POSE, S_JOINT_POSE);
-            return;
-        }
+        if (t == T_POSE && first_of(p, t)) { placed_pose(s, nattrs, attrs, &s->j_rel, S_JOINT_POSE); return; }
         if (t == T_AXIS && first_of(p, t)) {
             s->has_axis = 1;
             push(s, R_AXIS, S_NONE);
