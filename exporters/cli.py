@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from pathlib import Path
 
+from . import kept
 from .checks import model_problems, principal_moments, units_hint
 from .collector import collector_paused
 from .formats import FORMATS, format_of, output_units, read_model, write_model
@@ -48,6 +50,9 @@ def _checked(args, model) -> None:
     hint = units_hint(model, model.meta.get("source_units", "si"), moments)
     if hint:
         print(f"scan2sim: warning: {args.input}: {hint}", file=sys.stderr)
+    held = kept.summary(model.meta.get(kept.KEY))
+    if held:
+        print(f"scan2sim: warning: {args.input}: {held}", file=sys.stderr)
 
 
 def add_convert_arguments(p: argparse.ArgumentParser) -> None:
@@ -76,7 +81,14 @@ def run_convert(args) -> int:
     units, note = output_units(model, fmt, args.units)
     if note:
         print(f"scan2sim convert: note: {note}", file=sys.stderr)
-    out = write_model(model, args.output, fmt, units=units, force=args.force, inputs=[args.input], **options)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", kept.LeftOut)
+        out = write_model(model, args.output, fmt, units=units, force=args.force, inputs=[args.input], **options)
+    for w in caught:
+        if issubclass(w.category, kept.LeftOut):
+            print(f"scan2sim convert: warning: {args.output}: {w.message}", file=sys.stderr)
+        else:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     print(f"wrote {out} ({len(model.links)} links, {len(model.joints)} joints, {len(model.dofs)} DoFs, "
           f"{units.name})")
     return 0

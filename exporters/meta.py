@@ -23,12 +23,15 @@ class Meta:
     dof_extras: dict[str, dict[str, float]] = field(default_factory=dict)
     """DoF name -> {property: value in the file's units} for properties without a field."""
     model_name: str | None = None
+    kept: list[dict] = field(default_factory=list)
+    """What readers kept of foreign files (kept.py)."""
 
     def to_json(self) -> str:
-        return json.dumps({
-            "format_version": FORMAT_VERSION, "units": self.units.name, "model": self.model_name,
-            "joints": self.joint_dofs, "dummy_links": self.dummy_links, "dof_extras": self.dof_extras,
-        }, sort_keys=True, separators=(",", ":"))
+        d = {"format_version": FORMAT_VERSION, "units": self.units.name, "model": self.model_name,
+             "joints": self.joint_dofs, "dummy_links": self.dummy_links, "dof_extras": self.dof_extras}
+        if self.kept:
+            d["kept"] = self.kept
+        return json.dumps(d, sort_keys=True, separators=(",", ":"))
 
     @classmethod
     def from_json(cls, text: str, source: str) -> "Meta":
@@ -40,7 +43,7 @@ class Meta:
                 raise ModelError(f"{source}: written by a newer scan2sim (format {d['format_version']}); upgrade scan2sim")
             return cls(units=units_named(d.get("units", "si")), joint_dofs=dict(d.get("joints", {})),
                        dummy_links=list(d.get("dummy_links", [])), dof_extras=dict(d.get("dof_extras", {})),
-                       model_name=d.get("model"))
+                       model_name=d.get("model"), kept=d.get("kept", []))
         except ModelError:
             raise
         except (ValueError, TypeError, AttributeError) as e:

@@ -10,11 +10,13 @@ joint frame orientations, muscle pennation) travels in <custom><text> blocks."""
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
 from lxml import etree
 
+from . import kept
 from .checks import principal_moments
 from .meta import Meta, extras_for, joint_groups
 from .mjcf_read import EXTRAS_TEXT, META_TEXT, MUSCLE_RANGE, read_mjcf
@@ -113,6 +115,42 @@ class _Names:
         return name
 
 
+_NAME = re.compile(r"""\sname=["']([^"']*)["']""")
+_REFERENCES = ("body", "body1", "body2", "geom", "geom1", "geom2", "joint", "joint1", "joint2", "site", "site1",
+               "site2", "tendon", "tendon1", "tendon2", "actuator", "objname", "refname", "mesh", "material",
+               "texture", "hfield", "target", "jointinparent", "cranksite", "slidersite", "refsite", "sidesite",
+               "camera", "light", "skin")
+"""Attributes that name another element: a kept element whose names are not in the
+output would make MuJoCo refuse the file."""
+_JOINT_SIZES = {"hinge": (1, 1), "slide": (1, 1), "ball": (4, 3), "free": (7, 6)}
+
+
+def _sizes(root) -> dict[str, int]:
+    """nq, nv and nu of the written tree, for kept keyframes."""
+    nq = nv = 0
+    for el in root.iter("joint", "freejoint"):
+        if el.getparent() is not None and el.getparent().tag == "body":
+            q, v = _JOINT_SIZES.get("free" if el.tag == "freejoint" else el.get("type", "hinge"), (1, 1))
+            nq, nv = nq + q, nv + v
+    nu = sum(len(a) for a in root.findall("actuator"))
+    return {"qpos": nq, "qvel": nv, "ctrl": nu}
+
+
+def _unresolved(el, names: set[str], sizes: dict[str, int]) -> str | None:
+    for e in el.iter():
+        for key in _REFERENCES:
+            if e.get(key) is not None and e.get(key) not in names:
+                return f"it names {key} {e.get(key)!r}, which the output does not hold"
+    for key in el.iter("key"):
+        for attr, n in sizes.items():
+            given = len((key.get(attr) or "").split())
+            if given and given != n:
+                return f"its {attr} has {given} numbers for the output's {n}"
+        if any(key.get(a) for a in ("act", "mpos", "mquat")):
+            return "it sets act, mpos or mquat, which scan2sim cannot check against the output"
+    return None
+
+
 class _Writer:
     def __init__(self, model: Model, units: Units, mesh_files: dict[str, str]):
         self.model = model
@@ -125,6 +163,7 @@ class _Writer:
         self.plan = mjcf_muscles.plan(model)
         self.sites = self.plan.sites
         self.wrap_names: dict[str, str] = {}
+        self.body_els: dict[str, etree._Element] = {}
 
     def record(self, section: str, key: str, value) -> None:
         self.extras.setdefault(section, {})[key] = value
@@ -142,10 +181,13 @@ class _Writer:
         self.bodies(world)
         if m.muscles:
             self.muscles(_sub(root, "tendon"), _sub(root, "actuator"))
+        self.extras["own_sections"] = {"option": 1}
         if self.plan.equalities:
             eq = _sub(root, "equality")
+            self.extras["own_sections"]["equality"] = 1
             for joint1, joint2, coef in self.plan.equalities:
                 _sub(eq, "joint", joint1=joint1, joint2=joint2, polycoef=_vec(coef))
+        self.restore_kept(root, custom, world)
         self.record_muscle_model()
         if m.meta:
             self.extras["model_meta"] = json.loads(json.dumps(m.meta, default=str))
@@ -162,6 +204,30 @@ class _Writer:
         if len(self.asset) == 0:
             root.remove(self.asset)
         return root
+
+    def restore_kept(self, root, custom, world) -> None:
+        """What a foreign MJCF file held that the Model cannot (kept.py), back in place."""
+        entries = [e for e in self.model.meta.get(kept.KEY, ()) if e["format"] == "mjcf"]
+        if not entries:
+            return
+        sections = {"": root, "custom": custom, "asset": self.asset, "worldbody": world}
+
+        def place(parent: str):
+            if parent in sections:
+                return sections[parent]
+            if parent in ("tendon", "actuator"):
+                sections[parent] = root.find(parent)
+                if sections[parent] is None:
+                    sections[parent] = _sub(root, parent)
+                return sections[parent]
+            return self.body_els.get(parent[len("body:"):]) if parent.startswith("body:") else None
+
+        names = {el.get("name") for el in root.iter() if el.get("name")}
+        for e in entries:
+            names.update(m.group(1) for m in _NAME.finditer(e["xml"]))
+        sizes = _sizes(root)
+        sizes["ctrl"] += sum(e["parent"] == "actuator" for e in entries)
+        kept.write_back(entries, "mjcf", self.units.name, place, lambda el: _unresolved(el, names, sizes))
 
     def bodies(self, world_el) -> None:
         """Every link as a body nested in its parent's, depth first in joint order (a
@@ -191,6 +257,7 @@ class _Writer:
     def body(self, parent_el, link: Link, parent_pose: Pose | None, joint: Joint | None):
         """`joint` is the link's parent joint (None: the root of a free model)."""
         el = _sub(parent_el, "body", name=link.name)
+        self.body_els[link.name] = el
         # The root keeps its pose exactly; the others are relative to their parent body.
         _place(el, link.pose if parent_pose is None else parent_pose.inverse() @ link.pose)
         i = link.inertial

@@ -9,12 +9,15 @@ must stay inside the model directory unless allowed."""
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 from pathlib import Path
 
 import numpy as np
+from lxml import etree
 
+from . import kept
 from .files import resolve_mesh_uri
 from .meta import Meta
 from .model import (WORLD, Box, Capsule, Collision, Cylinder, Dof, Inertial, Joint, Link, Material, Mesh, Model,
@@ -34,6 +37,9 @@ _EXPAND = "expand it (compile and save the model in MuJoCo)"
 REFUSED = {"include": "inline the included file", "composite": _EXPAND, "replicate": _EXPAND, "attach": _EXPAND,
            "flexcomp": "scan2sim has no deformable bodies"}
 UNSUPPORTED_GEOMS = ("plane", "hfield", "ellipsoid", "sdf")
+READ_SECTIONS = ("compiler", "default", "asset", "worldbody", "tendon", "actuator", "custom")
+"""Top-level elements the reader reads (in part: what it cannot use of them is kept)."""
+FILE_ATTRIBUTES = ("file", "fileright", "fileleft", "fileup", "filedown", "filefront", "fileback")
 HINGE_TOLERANCE = 1e-9
 """Hinges of one body must turn about one point, to this fraction of the model's size."""
 
@@ -90,7 +96,8 @@ class _Reader:
         self.root = root
         self.model_dir = Path(model_dir) if model_dir else path.parent
         self.allow_outside = allow_outside
-        self.ignored: list[str] = []
+        self.kept: list[tuple[str, object]] = []
+        """(parent, element as MuJoCo would read it here) for what the Model cannot hold."""
         for el in root.iter():
             tag = local(el.tag)
             if tag in REFUSED:
@@ -101,6 +108,42 @@ class _Reader:
         self.defaults()
         self.custom()
         self.assets()
+        own = dict(self.extras.get("own_sections", {})) if self.meta else {}
+        for el in kept.unread(self.root, READ_SECTIONS):
+            if own.get(local(el.tag), 0) > 0:  # the writer's own, written before anything it kept
+                own[local(el.tag)] -= 1
+            else:
+                self.keep("", el)
+
+    def keep(self, parent: str, el, childclass: str | None = None, offset: Pose = IDENTITY) -> None:
+        """Keep `el` as it would read in a file with no classes, angles in radians and
+        orientations as quaternions, file paths absolute (as confined when read), and the
+        enclosing <frame>s' offset as one <frame>."""
+        el = copy.deepcopy(el)
+        for e in el.iter():
+            if not isinstance(e.tag, str):
+                continue
+            tag = local(e.tag)
+            cls = e.get("class") or (childclass if e is el else None) or "main"
+            explicit = dict(e.attrib)
+            for key, value in self.classes.get(cls, {}).get(tag, {}).items():
+                e.set(key, explicit.get(key, value))
+            e.attrib.pop("class", None)
+            if any(k in e.attrib for k in ORIENTATIONS if k != "quat"):
+                q = self.rotation(_Attrs(self, dict(e.attrib), f"{tag} {e.get('name')!r}"))
+                for k in ORIENTATIONS:
+                    e.attrib.pop(k, None)
+                e.set("quat", " ".join(repr(float(v)) for v in q))
+            for key in FILE_ATTRIBUTES:
+                if key in e.attrib:
+                    folder = self.path.parent / (self.texturedir if tag == "texture" else self.meshdir)
+                    e.set(key, str((folder / e.get(key)).resolve()))
+        if not offset.is_identity(0.0):
+            frame = etree.Element("frame", pos=" ".join(repr(float(v)) for v in offset.xyz),
+                                  quat=" ".join(repr(float(v)) for v in offset.quat))
+            frame.append(el)
+            el = frame
+        self.kept.append((parent, el))
 
     def fail(self, where: str, message: str):
         raise ModelError([(where, message)], source=self.source)
@@ -134,6 +177,7 @@ class _Reader:
             a.fail("boundmass and boundinertia must be >= 0")
         self.autolimits = a.choice("autolimits", ("true", "false"), "true") == "true"
         self.meshdir = c.get("meshdir", c.get("assetdir", ""))
+        self.texturedir = c.get("texturedir", c.get("assetdir", ""))
 
     def defaults(self) -> None:
         self.classes: dict[str, dict[str, dict[str, str]]] = {}
@@ -170,6 +214,10 @@ class _Reader:
                         raise ValueError("not an object of objects")
                 except ValueError as e:
                     self.fail(f"custom text {EXTRAS_TEXT!r}", f"is damaged ({e}); re-export the model")
+
+        for el in self.root.findall("custom/*"):
+            if not (local(el.tag) == "text" and el.get("name") in (META_TEXT, EXTRAS_TEXT)):
+                self.keep("custom", el)
 
     def extra(self, section: str, key: str, default=None):
         return self.extras.get(section, {}).get(key, default)
@@ -214,7 +262,9 @@ class _Reader:
                     raise ModelError(e.problems, source=self.source) from None
                 self.meshes[name] = Mesh(path, tuple(a.floats("scale", 3, (1.0, 1.0, 1.0))))
                 self.mesh_inertia[name] = a.choice("inertia", ("legacy", "exact", "convex", "shell"), "legacy")
-            elif tag == "material":
+            elif tag != "material":
+                self.keep("asset", el)
+            if tag == "material":
                 a = self.attrs(el, "material", f"material {el.get('name')!r}")
                 name = el.get("name")
                 if not name:
@@ -339,6 +389,7 @@ class _Tree:
         self.links: list[Link] = []
         self.joints: list[Joint] = []
         self.sites: dict[str, tuple[str, tuple[float, ...]]] = {}
+        self.site_els: list[tuple] = []
         self.names: set[str] = set()
         self.groups = {tuple(v): k for k, v in (r.meta.joint_dofs.items() if r.meta else ())}
         self.scale = 1e-300
@@ -349,8 +400,10 @@ class _Tree:
             for tag, el, offset, cc in self.r.contents(world, IDENTITY, None, "worldbody"):
                 if tag == "body":
                     roots.append((el, offset, cc))
-                elif tag in ("geom", "site", "light", "camera"):
-                    self.r.ignored.append(f"worldbody {tag}")
+                elif tag == "site":
+                    self.site_els.append(("worldbody", el, offset, cc))
+                else:
+                    self.r.keep("worldbody", el, cc, offset)
         for el in self.r.root.iter("body"):
             pos = _Attrs(self.r, el.attrib, f"body {el.get('name')!r}").floats("pos", 3, (0.0, 0.0, 0.0))
             self.scale = max(self.scale, float(np.linalg.norm(pos)))
@@ -377,6 +430,8 @@ class _Tree:
         for tag, child, off, ccc in self.r.contents(el, IDENTITY, cc, label):
             if tag in parts and child.get("name") not in skip.get(tag, ()):
                 parts[tag].append((child, off, ccc))
+            elif tag not in parts:
+                self.r.keep(f"body:{name}", child, ccc, off)
         free, dofs, frame, correction = self.read_joints(name, label, parts, parent)
         pose = (parent_pose @ rel if parent_pose is not None else rel) @ correction
         geoms = self.read_geoms(name, label, parts["geom"])
@@ -391,6 +446,7 @@ class _Tree:
             sa = self.r.attrs(site, "site", f"{label} site {site.get('name')!r}", ccc)
             if site.get("name"):
                 self.sites[site.get("name")] = (name, tuple(off.transform_point(sa.floats("pos", 3, (0, 0, 0)))))
+            self.site_els.append((f"body:{name}", site, off, ccc))
         for child, off, ccc in parts["body"]:
             self.body(child, off, name, pose, ccc)
 
@@ -648,27 +704,44 @@ class _Tree:
             return Material(f"{geom}_material", tuple(a.floats("rgba", 4)))
         return None
 
-    def muscles(self) -> list[Muscle]:
+    def muscles(self, read: bool = True) -> list[Muscle]:
+        """The muscles (with `read`; else only what the file holds besides them is kept):
+        other actuators, tendons no muscle runs along, and sites off every muscle path
+        are kept as they are."""
+        muscle_els = []
+        for el in self.r.root.findall("actuator/*"):
+            tag = local(el.tag)
+            if tag == "general" and el.get("gaintype") == "muscle" and read:
+                self.r.fail(f"{tag} {el.get('name')!r}", "a general actuator with a muscle gain is not supported; "
+                                                          "use <muscle>")
+            if tag == "muscle":
+                muscle_els.append(el)
+            elif isinstance(el.tag, str):
+                self.r.keep("actuator", el)
+        used = {self.r.attrs(el, "muscle", "").get("tendon") for el in muscle_els}
         tendons = {}
-        for el in self.r.root.findall("tendon/spatial"):
+        for el in self.r.root.findall("tendon/*"):
+            if local(el.tag) != "spatial" or el.get("name") not in used:
+                if isinstance(el.tag, str):
+                    self.r.keep("tendon", el)
+                continue
             label = f"tendon {el.get('name')!r}"
             path = []
             for child in el:
-                if local(child.tag) != "site":
+                if local(child.tag) == "site":
+                    path.append(child.get("site"))
+                elif read:  # else the writer's own wrapping, read from its description
                     self.r.fail(label, f"wraps around a <{local(child.tag)}>; scan2sim muscles are paths through "
                                        "sites only")
-                path.append(child.get("site"))
             tendons[el.get("name")] = path
+        on_paths = {site for path in tendons.values() for site in path}
+        for parent, site, off, cc in self.site_els:
+            if site.get("name") not in on_paths:
+                self.r.keep(parent, site, cc, off)
         out = []
-        for el in self.r.root.findall("actuator/*"):
-            tag = local(el.tag)
-            label = f"{tag} {el.get('name')!r}"
-            if tag == "general" and el.get("gaintype") == "muscle":
-                self.r.fail(label, "a general actuator with a muscle gain is not supported; use <muscle>")
-            if tag != "muscle":
-                self.r.ignored.append(f"{tag} actuator")
-                continue
-            out.append(self.muscle(self.r.attrs(el, "muscle", label), tendons, f"muscle{len(out)}"))
+        for el in muscle_els if read else ():
+            out.append(self.muscle(self.r.attrs(el, "muscle", f"muscle {el.get('name')!r}"), tendons,
+                                   f"muscle{len(out)}"))
         return out
 
     def muscle(self, a: _Attrs, tendons: dict, fallback: str) -> Muscle:
@@ -719,7 +792,7 @@ def read_mjcf(path: str | Path, units: Units | None = None, allow_outside_paths:
     tree.run()
     wraps = []
     written = r.extras.get("muscle_model")
-    muscles = tree.muscles() if not written else []
+    muscles = tree.muscles(read=not written)
     if written:
         # The writer's own description: conditional and moving points, wraps and couplings
         # that MJCF holds only approximately.
@@ -738,7 +811,9 @@ def read_mjcf(path: str | Path, units: Units | None = None, allow_outside_paths:
     file_units = units or (r.meta.units if r.meta else SI)
     meta = dict(r.extras.get("model_meta", {}))
     meta.update(source=str(path), source_units=file_units.name)
-    if r.ignored:
-        meta["ignored"] = sorted(set(r.ignored))
+    fresh = [kept.entry("mjcf", parent, el, file_units.name) for parent, el in r.kept]
+    meta[kept.KEY] = kept.entries(meta.get(kept.KEY), "mjcf", fresh)
+    if not meta[kept.KEY]:
+        del meta[kept.KEY]
     name = r.root.get("model") or (r.meta.model_name if r.meta else None) or path.stem
     return from_units(Model(name, tree.links, tree.joints, muscles, meta, wraps), file_units)

@@ -16,6 +16,7 @@ from lxml import etree
 
 from scan2sim.inputs import read_input_bytes
 
+from . import kept
 from .chains import DOF_TYPES, FlatJoint, FlatLink, expand, fold, mark_dummies, merge_massless_fixed, merged_note
 from .files import relative_meshes, resolve_mesh_uri
 from .meta import NAMESPACE, Meta, extras_for, joint_groups
@@ -33,6 +34,9 @@ SDF_VERSION = "1.8"
 UNLIMITED = 1e16
 """SDFormat's default joint limit: at or beyond it a DoF is unlimited."""
 _EXTRA_DOF_FIELDS = ("armature",)
+_READ = {"model": ("link", "joint", "pose", f"{{{NAMESPACE}}}meta"), "link": ("pose", "inertial", "visual", "collision"),
+         "joint": ("parent", "child", "pose", "axis")}
+"""The children of each element the readers read; the others are kept (kept.py)."""
 _INERTIA = (("ixx", 1.0), ("iyy", 1.0), ("izz", 1.0), ("ixy", 0.0), ("ixz", 0.0), ("iyz", 0.0))
 _LIMIT = (("lower", -UNLIMITED), ("upper", UNLIMITED), ("effort", -1.0), ("velocity", -1.0))
 _DYNAMICS = (("damping", 0.0), ("spring_stiffness", 0.0), ("spring_reference", 0.0), ("friction", 0.0))
@@ -131,7 +135,7 @@ def sdf_tree(model: Model, units: Units = SI, flavor: str = "standard") -> etree
     flat_links, flat_joints = expand(model.links, model.joints)
     meta = Meta(units=units, joint_dofs=joint_groups(model), model_name=model.name,
                 dummy_links=[lk.name for lk in flat_links if lk.dummy],
-                dof_extras=extras_for(model, _EXTRA_DOF_FIELDS))
+                dof_extras=extras_for(model, _EXTRA_DOF_FIELDS), kept=model.meta.get(kept.KEY, []))
     root = etree.Element("sdf", version=SDF_VERSION, nsmap={"scan2sim": NAMESPACE})
     model_el = _sub(root, "model", name=model.name)
     _sub(model_el, f"{{{NAMESPACE}}}meta", meta.to_json())
@@ -142,6 +146,7 @@ def sdf_tree(model: Model, units: Units = SI, flavor: str = "standard") -> etree
         _write_link(model_el, lk)
     for j in flat_joints:
         _write_joint(model_el, j)
+    kept.write_back(model.meta.get(kept.KEY), "sdf", units.name, kept.flat_places(model_el))
     return etree.ElementTree(root)
 
 
@@ -230,6 +235,8 @@ class _Reader(FileReader):
         vals = self.floats(p, 7 if fmt == "quat_xyzw" else 6, f"{where}/pose")
         if fmt == "quat_xyzw":
             x, y, z, w = vals[3:]
+            if not any((x, y, z, w)):
+                self.fail(f"{where}/pose", "the quaternion is zero; give a unit quaternion (x y z w)")
             return Pose(tuple(vals[:3]), (w, x, y, z)), p.get("relative_to", "")
         rpy = np.radians(vals[3:]) if p.get("degrees", "false").lower() in ("true", "1") else vals[3:]
         return Pose.from_rpy(vals[:3], rpy), p.get("relative_to", "")
@@ -351,6 +358,7 @@ def read_sdf(path: str | Path, units: Units | None = None, allow_outside_paths: 
     meta = Meta.from_json(meta_el.text or "{}", reader.source) if meta_el is not None else None
 
     # The model's own <pose> places it in a world; the Model keeps model-frame poses.
+    unread = [("", el) for el in kept.unread(model_el, _READ["model"])]
     link_els = model_el.findall("link")
     names = [el.get("name") or "" for el in link_els]
     joint_els = model_el.findall("joint")
@@ -379,6 +387,7 @@ def read_sdf(path: str | Path, units: Units | None = None, allow_outside_paths: 
                 visual_els.append(c)
             elif tag == "collision":
                 collision_els.append(c)
+        unread.extend((f"link:{name}", c) for c in kept.unread(el, _READ["link"]))
         raw_poses[name] = reader.pose(first.get("pose"), where)
         visuals = []
         for k, v in enumerate(visual_els):
@@ -398,13 +407,15 @@ def read_sdf(path: str | Path, units: Units | None = None, allow_outside_paths: 
     def joints(link_poses):
         return [_read_joint(el, k, reader, link_poses, world_links) for el, k in zip(joint_els, joint_kids)]
 
-    return _model(path, model_el.get("name"), meta, units, flat_links, raw_poses, joints, reader)
+    for el in joint_els:
+        unread.extend((f"joint:{el.get('name')}", c) for c in kept.unread(el, _READ["joint"]))
+    return _model(path, model_el.get("name"), meta, units, flat_links, raw_poses, joints, reader, unread)
 
 
 def _model(path: Path, name: str | None, meta: Meta | None, units: Units | None, flat_links: list[FlatLink],
-           raw_poses: dict[str, tuple[Pose, str]], joints, reader: _Reader) -> Model:
+           raw_poses: dict[str, tuple[Pose, str]], joints, reader: _Reader, unread=()) -> Model:
     """The Model from the links read, their poses as written, and `joints(link_poses)`,
-    whichever reader read them."""
+    whichever reader read them; `unread`: (parent, element) of what the Model cannot hold."""
     file_units = units or (meta.units if meta else SI)
     link_poses = _resolve_link_poses(raw_poses, reader)
     for lk in flat_links:
@@ -421,9 +432,15 @@ def _model(path: Path, name: str | None, meta: Meta | None, units: Units | None,
                     if key in _EXTRA_DOF_FIELDS:
                         setattr(j.dofs[i], key, float(value))
     muscles, wraps = read_muscles_sidecar(path)
-    model = Model(name or path.stem, links, model_joints,
-                  muscles, {"source": str(path), "source_units": file_units.name, **merged_note(merged)}, wraps)
-    return from_units(model, file_units)
+    info = {"source": str(path), "source_units": file_units.name, **merged_note(merged)}
+    try:
+        found = kept.entries(meta.kept if meta else None, "sdf",
+                             [kept.entry("sdf", parent, el, file_units.name) for parent, el in unread])
+    except ModelError as e:
+        raise ModelError(e.problems, source=reader.source) from None
+    if found:
+        info[kept.KEY] = found
+    return from_units(Model(name or path.stem, links, model_joints, muscles, info, wraps), file_units)
 
 
 def _scanned_geometry(g: tuple, reader: _Reader, link: str, role: str):

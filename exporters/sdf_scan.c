@@ -496,6 +496,7 @@ static void start(void *ctx, const xmlChar *local, const xmlChar *prefix, const 
             return;
         }
         if (p->role == R_GEOMETRY && !(p->seen & 1ull)) { decline(s); return; }  /* a shape read by its local name */
+        if (p->role == R_MODEL || p->role == R_LINK || p->role == R_JOINT) { decline(s); return; }  /* kept */
         push(s, R_IGNORE, S_NONE);
         return;
     }
@@ -528,6 +529,7 @@ static void start(void *ctx, const xmlChar *local, const xmlChar *prefix, const 
             push(s, R_JOINT, S_NONE);
             return;
         }
+        if (t != T_POSE) { decline(s); return; }  /* kept by the element reader (kept.py) */
         break;
     case R_LINK:
         if (t == T_POSE && first_of(p, t)) { placed_pose(s, nattrs, attrs, &s->l_rel, S_LINK_POSE); return; }
@@ -546,6 +548,7 @@ static void start(void *ctx, const xmlChar *local, const xmlChar *prefix, const 
             push(s, s->vc_collision ? R_COLLISION : R_VISUAL, S_NONE);
             return;
         }
+        if (t != T_POSE && t != T_INERTIAL) { decline(s); return; }  /* kept */
         break;
     case R_INERTIAL:
         if (t == T_POSE && first_of(p, t)) {
@@ -604,6 +607,7 @@ static void start(void *ctx, const xmlChar *local, const xmlChar *prefix, const 
             push(s, R_AXIS, S_NONE);
             return;
         }
+        if (t != T_PARENT && t != T_CHILD && t != T_POSE && t != T_AXIS) { decline(s); return; }  /* kept */
         break;
     case R_AXIS:
         if (t == T_XYZ && first_of(p, t)) {

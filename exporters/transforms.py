@@ -110,8 +110,12 @@ _IDENTITY_QUAT = (1.0, 0.0, 0.0, 0.0)
 def _unit(w: float, x: float, y: float, z: float) -> tuple[float, float, float, float]:
     """The unit quaternion with w >= 0 that Pose keeps for (w, x, y, z)."""
     n = math.sqrt(w * w + x * x + y * y + z * z)
-    if not math.isfinite(n) or n == 0:
-        raise ValueError(f"quaternion {(w, x, y, z)} has no direction")
+    if not (0.0 < n < math.inf):
+        s = max(abs(w), abs(x), abs(y), abs(z))  # huge or tiny: scaled first, its squares overflow or vanish
+        if not (0.0 < s < math.inf):
+            raise ValueError(f"quaternion {(w, x, y, z)} has no direction")
+        w, x, y, z = w / s, x / s, y / s, z / s
+        n = math.sqrt(w * w + x * x + y * y + z * z)
     if w < 0:
         n = -n
     return (w / n, x / n, y / n, z / n)

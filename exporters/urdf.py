@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 from lxml import etree
 
+from . import kept
 from .chains import DOF_TYPES, FlatJoint, FlatLink, expand, fold, mark_dummies, merge_massless_fixed, merged_note
 from .files import relative_meshes, resolve_mesh_uri
 from .meta import NAMESPACE, Meta, extras_for, joint_groups
@@ -37,6 +38,10 @@ _NS = f"{{{NAMESPACE}}}"
 META = _NS + "meta"
 ROOT_POSE = _NS + "root_pose"
 JOINT_POSE = _NS + "joint_pose"
+_READ = {"robot": ("link", "joint", "material", META, ROOT_POSE),
+         "link": ("inertial", "visual", "collision", "contact"),
+         "joint": ("origin", "parent", "child", "axis", "limit", "dynamics", "mimic", JOINT_POSE)}
+"""The children of each element the reader reads; the others are kept (kept.py)."""
 CAPSULE = _NS + "capsule"
 FRICTION = _NS + "friction"
 XACRO_NS = "http://www.ros.org/wiki/xacro"
@@ -170,10 +175,12 @@ def urdf_tree(model: Model, units: Units = SI) -> etree._ElementTree:
     for j in flat_joints:
         _write_joint(robot, j, frames[j.parent].inverse() @ frames[j.child], extras)
     meta = Meta(units=units, joint_dofs=joint_groups(model), model_name=model.name,
-                dummy_links=[lk.name for lk in flat_links if lk.dummy], dof_extras=extras)
+                dummy_links=[lk.name for lk in flat_links if lk.dummy], dof_extras=extras,
+                kept=model.meta.get(kept.KEY, []))
     meta_el = etree.Element(META)
     meta_el.text = meta.to_json()
     robot.insert(1, meta_el)
+    kept.write_back(model.meta.get(kept.KEY), "urdf", units.name, kept.flat_places(robot))
     return etree.ElementTree(robot)
 
 
@@ -432,9 +439,13 @@ def read_urdf(path: str | Path, units: Units | None = None, allow_outside_paths:
             reader.materials[m.get("name")] = reader.floats(m.find("color"), "rgba", 4, f"material {m.get('name')!r}",
                                                             Material().rgba)
 
+    unread = [("", el) for el in kept.unread(root, _READ["robot"])]
+    for el in root.findall("joint"):
+        unread.extend((f"joint:{el.get('name')}", c) for c in kept.unread(el, _READ["joint"]))
     link_els = {}
     link_names = []
     for el in root.findall("link"):
+        unread.extend((f"link:{el.get('name')}", c) for c in kept.unread(el, _READ["link"]))
         name = reader.name(el, "link")
         link_names.append(name)
         link_els.setdefault(name, el)
@@ -480,6 +491,14 @@ def read_urdf(path: str | Path, units: Units | None = None, allow_outside_paths:
         mark_dummies(flat_links, flat_joints, None)
     links, joints = fold(flat_links, flat_joints, meta.joint_dofs if meta else None, source=reader.source)
     muscles, wraps = read_muscles_sidecar(path)
+    info = {"source": str(path), "source_units": file_units.name, **merged_note(merged)}
+    try:
+        found = kept.entries(meta.kept if meta else None, "urdf",
+                             [kept.entry("urdf", parent, el, file_units.name) for parent, el in unread])
+    except ModelError as e:
+        raise ModelError(e.problems, source=reader.source) from None
+    if found:
+        info[kept.KEY] = found
     model = Model(root.get("name") or (meta.model_name if meta else None) or path.stem, links, joints,
-                  muscles, {"source": str(path), "source_units": file_units.name, **merged_note(merged)}, wraps)
+                  muscles, info, wraps)
     return from_units(model, file_units)

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from scan2sim.errors import UserError
+from scan2sim.exporters import kept
 from scan2sim.exporters.formats import format_of, read_model, write_model
 from scan2sim.exporters.model import Model, ModelError
 from scan2sim.exporters.units import MM_G, SI, Units, units_named
@@ -95,6 +96,10 @@ def open_source(path: str | Path, engine: str | None = None, units: str | Units 
     if strip_tether and model.world_joint is not None:
         model = copy.deepcopy(model)
         model.joints = [j for j in model.joints if j.parent != "world"]
+    if kept.KEY in model.meta:
+        # A foreign file's floor, keyframes or sensors would clash with the scene the engine builds.
+        model = copy.copy(model)
+        model.meta = {k: v for k, v in model.meta.items() if k != kept.KEY}
     out_fmt = NATIVE[engine][0]
     out_units = MM_G if model.extent() < SMALL_BODY else SI
     tmp = tempfile.TemporaryDirectory(prefix="scan2sim-sim-")

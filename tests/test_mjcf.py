@@ -318,7 +318,7 @@ def test_hand_written_mjcf_reads_as_mujoco_compiles_it(tmp_path):
     torso, thigh, shin, foot = (m.link(n) for n in ("torso", "thigh", "shin", "foot"))
     # By hand: euler 90 0 0 in degrees is a quarter turn about x.
     assert np.allclose(torso.pose.xyz, (0, 0, 0.5)) and np.allclose(torso.pose.quat, (s, s, 0, 0))
-    assert m.base == "free" and m.meta["ignored"] == ["worldbody geom", "worldbody light"]
+    assert m.base == "free" and [(e["parent"], e["tag"]) for e in m.meta["kept"]] == [("worldbody", "light"), ("worldbody", "geom")]
     # diaginertia 0.3 0.2 0.1 in a frame turned a quarter about z: x and y swap.
     assert np.allclose(torso.inertial.inertia, (0.2, 0.3, 0.1, 0, 0, 0)) and torso.inertial.com == (0.01, 0, 0)
     assert np.allclose(thigh.pose.xyz, (0.1, 0, 0.5))

@@ -106,8 +106,10 @@ def _maybe(draw, text: str, p: int = 2) -> str:
 
 
 def _filler(odd: bool):
-    return st.sampled_from(["", "", "<!-- a comment -->", "<self_collide>false</self_collide>",
-                            "<x:extra xmlns:x='urn:x'>1</x:extra>", "<?pi data?>"] + (["<pose/>"] if odd else []))
+    """What may sit between elements; elements the Model cannot hold (kept.py) only in odd
+    documents, since the scanner leaves them to the element reader."""
+    return st.sampled_from(["", "", "<!-- a comment -->", "<?pi data?>"] + (
+        ["<self_collide>false</self_collide>", "<x:extra xmlns:x='urn:x'>1</x:extra>", "<pose/>"] if odd else []))
 
 
 @st.composite

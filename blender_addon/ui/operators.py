@@ -100,6 +100,11 @@ class SCAN2SIM_OT_import_model(_Op, bpy.types.Operator):
         hint = units_hint(model, model.meta.get("source_units", "si"))
         if hint:  # the same doubt `scan2sim validate` states
             self.report({"WARNING"}, f"import: {hint} (here: the Units option)")
+        from scan2sim.exporters import kept
+        held = kept.summary(model.meta.get(kept.KEY))
+        if held:  # as validate says it; the rig has no place for them
+            self.report({"WARNING"}, f"import: {held}; the rig does not keep them, so an export from it will "
+                                     "not hold them (convert the file instead)")
         arm = build_scene(model, context.collection)
         for ob in context.view_layer.objects:
             ob.select_set(False)
