@@ -7,7 +7,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 
-from .model import Model, ModelError
+from .model import CONTACT_FIELDS, Model, ModelError, contact_from_dict, contact_to_dict
 from .units import SI, Units, units_named
 
 NAMESPACE = "urn:scan2sim:model:1"
@@ -25,12 +25,16 @@ class Meta:
     model_name: str | None = None
     kept: list[dict] = field(default_factory=list)
     """What readers kept of foreign files (kept.py)."""
+    contacts: dict[str, dict] = field(default_factory=dict)
+    """"LINK#k" (the link's k-th collision) -> contact properties the format has no field for."""
 
     def to_json(self) -> str:
         d = {"format_version": FORMAT_VERSION, "units": self.units.name, "model": self.model_name,
              "joints": self.joint_dofs, "dummy_links": self.dummy_links, "dof_extras": self.dof_extras}
         if self.kept:
             d["kept"] = self.kept
+        if self.contacts:
+            d["contacts"] = self.contacts
         return json.dumps(d, sort_keys=True, separators=(",", ":"))
 
     @classmethod
@@ -43,7 +47,7 @@ class Meta:
                 raise ModelError(f"{source}: written by a newer scan2sim (format {d['format_version']}); upgrade scan2sim")
             return cls(units=units_named(d.get("units", "si")), joint_dofs=dict(d.get("joints", {})),
                        dummy_links=list(d.get("dummy_links", [])), dof_extras=dict(d.get("dof_extras", {})),
-                       model_name=d.get("model"), kept=d.get("kept", []))
+                       model_name=d.get("model"), kept=d.get("kept", []), contacts=dict(d.get("contacts", {})))
         except ModelError:
             raise
         except (ValueError, TypeError, AttributeError) as e:
@@ -68,3 +72,32 @@ def extras_for(model: Model, properties: tuple[str, ...]) -> dict[str, dict[str,
         if vals:
             out[d.name] = vals
     return out
+
+
+def contact_extras(model: Model, written) -> dict[str, dict]:
+    """The non-default contact properties outside `written` (what the format holds: a
+    tuple of fields, or a function of the link and the Contact giving one), by
+    collision, in the model's units."""
+    out = {}
+    for lk in model.links:
+        for k, c in enumerate(lk.collisions):
+            held = written(lk, c.contact) if callable(written) else written
+            d = contact_to_dict(c.contact, tuple(f for f in CONTACT_FIELDS if f not in held))
+            if d:
+                out[f"{lk.name}#{k}"] = d
+    return out
+
+
+def apply_contact_extras(links, contacts: dict, source: str) -> None:
+    """Set what `contact_extras` recorded on the links' collisions."""
+    by_name = {lk.name: lk for lk in links}
+    for key, d in contacts.items():
+        name, _, k = str(key).rpartition("#")
+        lk = by_name.get(name)
+        if lk is None or not k.isdigit() or int(k) >= len(lk.collisions):
+            continue  # the shape was edited away since
+        try:
+            lk.collisions[int(k)].contact = contact_from_dict(d, lk.collisions[int(k)].contact)
+        except ValueError as e:
+            raise ModelError(f"{source}: the scan2sim metadata block's contact of {key!r} is damaged ({e}); "
+                             "re-export the model") from None

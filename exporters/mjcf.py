@@ -18,7 +18,7 @@ from lxml import etree
 
 from . import kept
 from .checks import principal_moments
-from .meta import Meta, extras_for, joint_groups
+from .meta import Meta, contact_extras, extras_for, joint_groups
 from .mjcf_read import EXTRAS_TEXT, META_TEXT, MUSCLE_RANGE, read_mjcf
 from . import mjcf_muscles
 from .xmlnum import element as _sub, number as _num, vector as _vec
@@ -115,6 +115,8 @@ class _Names:
         return name
 
 
+MJCF_CONTACT = ("contype", "conaffinity", "torsional", "rolling", "solref", "solimp", "condim", "margin")
+"""The contact properties a geom holds; the others travel in the metadata block."""
 _NAME = re.compile(r"""\sname=["']([^"']*)["']""")
 _REFERENCES = ("body", "body1", "body2", "geom", "geom1", "geom2", "joint", "joint1", "joint2", "site", "site1",
                "site2", "tendon", "tendon1", "tendon2", "actuator", "objname", "refname", "mesh", "material",
@@ -198,7 +200,8 @@ class _Writer:
                 extras.setdefault(d.name, {})["effort"] = 0.0
             if d.limited and d.lower == d.upper:
                 extras.setdefault(d.name, {}).update(lower=d.lower, upper=d.upper)
-        meta = Meta(units=self.units, joint_dofs=joint_groups(m), model_name=m.name, dof_extras=extras)
+        meta = Meta(units=self.units, joint_dofs=joint_groups(m), model_name=m.name, dof_extras=extras,
+                    contacts=contact_extras(m, MJCF_CONTACT))
         _sub(custom, "text", name=META_TEXT, data=meta.to_json())
         _sub(custom, "text", name=EXTRAS_TEXT, data=json.dumps(self.extras, sort_keys=True, separators=(",", ":")))
         if len(self.asset) == 0:
@@ -332,8 +335,23 @@ class _Writer:
                 el.set("material", self.material_asset(g.material))
         else:
             el.set("group", str(COLLISION_GROUP))
-            if g.friction is not None:
-                el.set("friction", " ".join((_num(g.friction), *DEFAULT_FRICTION)))
+            c = g.contact
+            if (c.contype, c.conaffinity) != (1, 1):
+                el.set("contype", str(c.contype))
+                el.set("conaffinity", str(c.conaffinity))
+            given = [g.friction, c.torsional, c.rolling]
+            while given and given[-1] is None:
+                given.pop()
+            if given:  # as many numbers as set: MuJoCo's defaults stand for the rest
+                el.set("friction", " ".join(_num(v) if v is not None else d for v, d in
+                                            zip(given, ("1", *DEFAULT_FRICTION))))
+            for attr in ("solref", "solimp"):
+                if getattr(c, attr) is not None:
+                    el.set(attr, _vec(getattr(c, attr)))
+            if c.condim is not None:
+                el.set("condim", str(c.condim))
+            if c.margin is not None:
+                el.set("margin", _num(c.margin))
 
     def mesh_asset(self, shape: Mesh) -> str:
         key = (self.mesh_files[shape.path], tuple(shape.scale))

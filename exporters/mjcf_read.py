@@ -19,8 +19,8 @@ from lxml import etree
 
 from . import kept
 from .files import resolve_mesh_uri
-from .meta import Meta
-from .model import (WORLD, Box, Capsule, Collision, Cylinder, Dof, Inertial, Joint, Link, Material, Mesh, Model,
+from .meta import Meta, apply_contact_extras
+from .model import (WORLD, Box, Capsule, Collision, Contact, Cylinder, Dof, Inertial, Joint, Link, Material, Mesh, Model,
                     ModelError, Muscle, MusclePoint, Sphere, Visual, resolve_inside)
 from .transforms import IDENTITY, Pose, axis_angle_matrix, matrix_to_quat
 from .units import SI, Units, from_units
@@ -651,13 +651,29 @@ class _Tree:
             contype, conaffinity, group = (int(a.number(key, d)) for key, d in (("contype", 1), ("conaffinity", 1),
                                                                                  ("group", 0)))
             material = self.material(a, name)
-            if contype or conaffinity:
+            # A shape that collides, or one in a group MuJoCo does not show by default (a
+            # collision shape that a run switches on: it collides with nothing until then).
+            if contype or conaffinity or group > 2:
                 friction = a.floats("friction", (1, 2, 3))
-                collisions.append(Collision(name, shape, pose, None if friction is None else friction[0]))
+                collisions.append(Collision(name, shape, pose, None if friction is None else friction[0],
+                                            self.contact(a, contype, conaffinity, friction)))
                 if group > 2:
                     continue
             visuals.append(Visual(name, shape, pose, material))
         return visuals, collisions
+
+    def contact(self, a: _Attrs, contype: int, conaffinity: int, friction) -> Contact:
+        condim = int(a.number("condim", 3)) if "condim" in a else None
+        if condim is not None and condim not in (1, 3, 4, 6):
+            a.fail(f"condim {condim} must be 1, 3, 4 or 6")
+        solimp = tuple(a.floats("solimp", (1, 2, 3, 4, 5))) if "solimp" in a else None
+        margin = a.number("margin", 0.0) if "margin" in a else None
+        if contype < 0 or conaffinity < 0 or (margin is not None and margin < 0):
+            a.fail("contype, conaffinity and margin must be >= 0")
+        return Contact(contype, conaffinity, friction[1] if friction and len(friction) > 1 else None,
+                       friction[2] if friction and len(friction) > 2 else None,
+                       solref=tuple(a.floats("solref", 2)) if "solref" in a else None, solimp=solimp,
+                       condim=condim, margin=margin)
 
     def shape(self, a: _Attrs):
         kind = a.get("type") or ("mesh" if "mesh" in a else "sphere")
@@ -808,6 +824,8 @@ def read_mjcf(path: str | Path, units: Units | None = None, allow_outside_paths:
             for d in j.dofs:
                 d.coupling = couplings.get(d.name)
                 d.default = defaults.get(d.name, 0.0)
+    if r.meta:
+        apply_contact_extras(tree.links, r.meta.contacts, r.source)
     file_units = units or (r.meta.units if r.meta else SI)
     meta = dict(r.extras.get("model_meta", {}))
     meta.update(source=str(path), source_units=file_units.name)

@@ -3,7 +3,8 @@ inertials, geometry, muscles). SI units, SDF-like frames; see docs/model.md."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import math
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal, Union
 
@@ -88,12 +89,103 @@ class Visual:
 
 
 @dataclass
+class Contact:
+    """How a collision shape touches others. A None field leaves the engine's default;
+    each format writes what it has a field for and carries the rest in its metadata."""
+    contype: int = 1
+    conaffinity: int = 1
+    """Collision bitmasks, as MuJoCo's: two shapes collide when the contype of either
+    shares a bit with the conaffinity of the other; 0 and 0 collide with nothing."""
+    torsional: float | None = None
+    """Torsional (spinning) friction coefficient, m."""
+    rolling: float | None = None
+    """Rolling friction coefficient, m."""
+    restitution: float | None = None
+    """Coefficient of restitution, 0 to 1 (SDF bounce, PyBullet restitution)."""
+    stiffness: float | None = None
+    """Contact stiffness, N/m (SDF ODE kp, PyBullet contactStiffness)."""
+    damping: float | None = None
+    """Contact damping, N s/m (SDF ODE kd, PyBullet contactDamping)."""
+    solref: tuple[float, float] | None = None
+    """MuJoCo's solver reference: (time constant s, damping ratio), or negative
+    (-stiffness, -damping) per unit mass."""
+    solimp: tuple[float, ...] | None = None
+    """MuJoCo's solver impedance: dmin, dmax, width (m), midpoint, power."""
+    condim: int | None = None
+    """Contact dimensionality (MuJoCo: 1, 3, 4 or 6)."""
+    margin: float | None = None
+    """Distance (m) at which contacts become active."""
+
+    @property
+    def collides(self) -> bool:
+        return bool(self.contype or self.conaffinity)
+
+    def is_default(self) -> bool:
+        return self == Contact()
+
+
+CONTACT_FIELDS = ("contype", "conaffinity", "torsional", "rolling", "restitution", "stiffness", "damping", "solref",
+                  "solimp", "condim", "margin")
+
+
+def shared_contact(collisions, fields: tuple[str, ...] = CONTACT_FIELDS) -> dict[str, object]:
+    """The `fields` set (not None) and equal on every one of `collisions`: what a
+    format or engine that holds contact per link can take."""
+    out = {}
+    for f in fields:
+        values = {getattr(c.contact, f) for c in collisions}
+        if len(values) == 1 and None not in values:
+            out[f] = values.pop()
+    return out
+
+
+def contact_to_dict(c: Contact, fields: tuple[str, ...] = CONTACT_FIELDS) -> dict:
+    """The `fields` of `c` that differ from the defaults (JSON-ready)."""
+    default = Contact()
+    out = {}
+    for k in fields:
+        v = getattr(c, k)
+        if v != getattr(default, k):
+            out[k] = list(v) if isinstance(v, tuple) else v
+    return out
+
+
+def contact_from_dict(d: dict, base: Contact | None = None) -> Contact:
+    """`base` (default: the defaults) with the fields of `d`; ValueError with a sentence
+    for an unknown field or a value of the wrong kind."""
+    if not isinstance(d, dict):
+        raise ValueError("a contact is not an object")
+    out = Contact() if base is None else base
+    values = {}
+    for k, v in d.items():
+        if k not in CONTACT_FIELDS:
+            raise ValueError(f"unknown contact property {k!r}")
+        if k in ("contype", "conaffinity", "condim"):
+            if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < 0):
+                raise ValueError(f"contact {k} must be a whole number >= 0, not {v!r}")
+        elif k in ("solref", "solimp"):
+            n = 2 if k == "solref" else 5
+            if v is not None and (not isinstance(v, (list, tuple)) or not 1 <= len(v) <= n
+                                  or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                             and math.isfinite(x) for x in v)):
+                raise ValueError(f"contact {k} must be up to {n} finite numbers, not {v!r}")
+            v = None if v is None else tuple(float(x) for x in v)
+        elif v is not None:
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise ValueError(f"contact {k} must be a finite number >= 0, not {v!r}")
+            v = float(v)
+        values[k] = v
+    return replace(out, **values)
+
+
+@dataclass
 class Collision:
     name: str
     geometry: Geometry
     pose: Pose = IDENTITY
     friction: float | None = None
     """Sliding (Coulomb) friction coefficient; None leaves the engine's default."""
+    contact: Contact = field(default_factory=Contact)
 
 
 @dataclass

@@ -16,8 +16,8 @@ from scan2sim.inputs import read_input_bytes
 from scan2sim.outputs import output_dir
 
 from .files import copy_meshes, relative_meshes
-from .model import (Box, Capsule, Collision, Coupling, Curve, Cylinder, Dof, Inertial, Joint, Link, Material, Mesh,
-                    Model, ModelError, Muscle, MusclePoint, PathWrap, Sphere, Visual, WrapSurface, resolve_inside)
+from .model import (Box, Capsule, Collision, Contact, Coupling, Curve, Cylinder, Dof, Inertial, Joint, Link, Material, Mesh,
+                    Model, ModelError, Muscle, MusclePoint, PathWrap, Sphere, Visual, WrapSurface, contact_from_dict, contact_to_dict, resolve_inside)
 from .transforms import Pose
 from .units import copy_model
 
@@ -140,7 +140,9 @@ def model_to_dict(model: Model) -> dict:
                          **({"material": {"name": v.material.name, "rgba": list(v.material.rgba)}} if v.material else {})}
                         for v in lk.visuals]
         d["collisions"] = [{"name": c.name, "pose": _pose(c.pose), "geometry": _geometry(c.geometry),
-                            "friction": c.friction} for c in lk.collisions]
+                            "friction": c.friction, **({"contact": contact_to_dict(c.contact)}
+                                                       if not c.contact.is_default() else {})}
+                           for c in lk.collisions]
         links.append(d)
     joints = [{"name": j.name, "parent": j.parent, "child": j.child, "pose": _pose(j.pose),
                "dofs": [_dof(d) for d in j.dofs]} for j in model.joints]
@@ -154,6 +156,13 @@ def _path_text(path) -> str:
     for p in path:
         out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else str(p))
     return out
+
+
+def _contact_from(d: dict, where: str) -> Contact:
+    try:
+        return contact_from_dict(d)
+    except ValueError as e:
+        raise ModelError([(where, str(e))]) from None
 
 
 def _schema_message(err) -> str:
@@ -219,7 +228,8 @@ def model_from_dict(data: dict, model_dir: Path, allow_outside: bool = False, so
                           if "material" in v else None)
                    for k, v in enumerate(d.get("visuals", []))]
         collisions = [Collision(c["name"], _geometry_from(c["geometry"], model_dir, allow_outside, f"links[{i}].collisions[{k}].geometry"),
-                                _pose_from(c.get("pose")), c.get("friction"))
+                                _pose_from(c.get("pose")), c.get("friction"),
+                                _contact_from(c.get("contact", {}), f"links[{i}].collisions[{k}].contact"))
                       for k, c in enumerate(d.get("collisions", []))]
         links.append(Link(d["name"], _pose_from(d.get("pose")), inertial, visuals, collisions))
     joints = [Joint(j["name"], j["parent"], j["child"],

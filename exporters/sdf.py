@@ -19,8 +19,8 @@ from scan2sim.inputs import read_input_bytes
 from . import kept
 from .chains import DOF_TYPES, FlatJoint, FlatLink, expand, fold, mark_dummies, merge_massless_fixed, merged_note
 from .files import relative_meshes, resolve_mesh_uri
-from .meta import NAMESPACE, Meta, extras_for, joint_groups
-from .model import (WORLD, Box, Capsule, Collision, Cylinder, Dof, Inertial, Material, Mesh, Model, ModelError,
+from .meta import NAMESPACE, Meta, apply_contact_extras, contact_extras, extras_for, joint_groups
+from .model import (WORLD, Box, Capsule, Collision, Contact, Cylinder, Dof, Inertial, Material, Mesh, Model, ModelError,
                     Sphere, Visual)
 from .sdf_native import scan
 from .sidecar import read_muscles_sidecar
@@ -83,12 +83,7 @@ def _write_link(model_el, lk: FlatLink) -> None:
         ce = _sub(el, "collision", name=c.name)
         _sub(ce, "pose", _pose_text(c.pose))
         _geometry(ce, c.geometry)
-        if c.friction is not None:
-            fr = _sub(_sub(ce, "surface"), "friction")
-            ode = _sub(fr, "ode")
-            _sub(ode, "mu", _num(c.friction))
-            _sub(ode, "mu2", _num(c.friction))
-            _sub(_sub(fr, "bullet"), "friction", _num(c.friction))
+        _surface(ce, c)
     for v in lk.visuals:
         ve = _sub(el, "visual", name=v.name)
         _sub(ve, "pose", _pose_text(v.pose))
@@ -97,6 +92,45 @@ def _write_link(model_el, lk: FlatLink) -> None:
             me = _sub(ve, "material")
             _sub(me, "ambient", _vec(v.material.rgba))
             _sub(me, "diffuse", _vec(v.material.rgba))
+
+
+def sdf_contact(c: Contact) -> tuple[str, ...]:
+    """The contact properties SDF holds for `c`: one collide_bitmask stands for equal
+    contype and conaffinity (SDF's rule, bitmask & bitmask, is then MuJoCo's)."""
+    bitmask = ("contype", "conaffinity") if c.contype == c.conaffinity <= 0xFFFF else ()
+    return (*bitmask, "torsional", "rolling", "restitution", "stiffness", "damping")
+
+
+def _surface(ce, c: Collision) -> None:
+    k = c.contact
+    if c.friction is None and k.is_default():
+        return
+    surface = _sub(ce, "surface")
+    if k.restitution is not None:
+        _sub(_sub(surface, "bounce"), "restitution_coefficient", _num(k.restitution))
+    if c.friction is not None or k.torsional is not None or k.rolling is not None:
+        fr = _sub(surface, "friction")
+        if k.torsional is not None:
+            _sub(_sub(fr, "torsional"), "coefficient", _num(k.torsional))
+        if c.friction is not None:
+            ode = _sub(fr, "ode")
+            _sub(ode, "mu", _num(c.friction))
+            _sub(ode, "mu2", _num(c.friction))
+        if c.friction is not None or k.rolling is not None:
+            bullet = _sub(fr, "bullet")
+            if c.friction is not None:
+                _sub(bullet, "friction", _num(c.friction))
+            if k.rolling is not None:
+                _sub(bullet, "rolling_friction", _num(k.rolling))
+    soft = [(tag, v) for tag, v in (("kp", k.stiffness), ("kd", k.damping)) if v is not None]
+    if "contype" in sdf_contact(k) and k.contype != 1 or soft:
+        contact = _sub(surface, "contact")
+        if "contype" in sdf_contact(k) and k.contype != 1:
+            _sub(contact, "collide_bitmask", str(k.contype))
+        for engine in ("ode", "bullet") if soft else ():
+            e = _sub(contact, engine)
+            for tag, v in soft:
+                _sub(e, tag, _num(v))
 
 
 def _write_joint(model_el, j: FlatJoint) -> None:
@@ -135,7 +169,8 @@ def sdf_tree(model: Model, units: Units = SI, flavor: str = "standard") -> etree
     flat_links, flat_joints = expand(model.links, model.joints)
     meta = Meta(units=units, joint_dofs=joint_groups(model), model_name=model.name,
                 dummy_links=[lk.name for lk in flat_links if lk.dummy],
-                dof_extras=extras_for(model, _EXTRA_DOF_FIELDS), kept=model.meta.get(kept.KEY, []))
+                dof_extras=extras_for(model, _EXTRA_DOF_FIELDS), kept=model.meta.get(kept.KEY, []),
+                contacts=contact_extras(model, lambda lk, c: sdf_contact(c)))
     root = etree.Element("sdf", version=SDF_VERSION, nsmap={"scan2sim": NAMESPACE})
     model_el = _sub(root, "model", name=model.name)
     _sub(model_el, f"{{{NAMESPACE}}}meta", meta.to_json())
@@ -302,6 +337,34 @@ class _Reader(FileReader):
                 return self.number(fr, tag, None, "surface/friction")
         return None
 
+    def contact(self, el, kids: dict, where: str) -> Contact:
+        """The contact properties of a collision's <surface> (the first of ode's and
+        bullet's where both give one)."""
+        s = kids.get("surface")
+        if s is None:
+            return Contact()
+        w = f"{where}/surface"
+
+        def first(*paths):
+            for path in paths:
+                if s.find(path) is not None:
+                    v = self.number(s, path, None, w)
+                    if v is not None and v < 0:
+                        self.fail(f"{w}/{path}", f"is {v:g}; it must be >= 0")
+                    return v
+            return None
+
+        values = {"torsional": first("friction/torsional/coefficient"), "rolling": first("friction/bullet/rolling_friction"),
+                  "restitution": first("bounce/restitution_coefficient"),
+                  "stiffness": first("contact/ode/kp", "contact/bullet/kp"),
+                  "damping": first("contact/ode/kd", "contact/bullet/kd")}
+        bitmask = first("contact/collide_bitmask")
+        if bitmask is not None:
+            if bitmask != int(bitmask) or bitmask > 0xFFFF:
+                self.fail(f"{w}/contact/collide_bitmask", f"is {bitmask:g}; give a whole number from 0 to 65535")
+            values.update(contype=int(bitmask), conaffinity=int(bitmask))
+        return Contact(**values)
+
     def material(self, m, name: str | None) -> Material | None:
         if m is None:
             return None
@@ -401,7 +464,7 @@ def read_sdf(path: str | Path, units: Units | None = None, allow_outside_paths: 
             collisions.append(Collision(c.get("name") or f"{name}_collision_{k}",
                                         reader.geometry(ck, f"{where}/collision"),
                                         reader.pose(ck.get("pose"), f"{where}/collision")[0],
-                                        reader.collision_friction(c, ck)))
+                                        reader.collision_friction(c, ck), reader.contact(c, ck, f"{where}/collision")))
         flat_links.append(FlatLink(name, IDENTITY, reader.inertial(first.get("inertial"), where), visuals, collisions))
 
     def joints(link_poses):
@@ -426,6 +489,7 @@ def _model(path: Path, name: str | None, meta: Meta | None, units: Units | None,
     mark_dummies(flat_links, flat_joints, set(meta.dummy_links) if meta else None)
     links, model_joints = fold(flat_links, flat_joints, meta.joint_dofs if meta else None, source=reader.source)
     if meta:
+        apply_contact_extras(links, meta.contacts, reader.source)
         for j in model_joints:
             for i, d in enumerate(j.dofs):
                 for key, value in meta.dof_extras.get(d.name, {}).items():

@@ -625,16 +625,19 @@ static void start(void *ctx, const xmlChar *local, const xmlChar *prefix, const 
             push(s, R_FRICTION, S_NONE);
             return;
         }
+        if (t != T_FRICTION) { decline(s); return; }  /* contact properties: the element reader's */
         break;
     case R_FRICTION:
         if (t == T_ODE) { push(s, R_ODE, S_NONE); return; }
         if (t == T_BULLET) { push(s, R_BULLET, S_NONE); return; }
-        break;
+        decline(s);  /* torsional friction */
+        return;
     case R_ODE:
         if (t == T_MU && !s->has_mu) { s->has_mu = 1; push(s, R_NUMBER, S_MU); return; }
         break;
     case R_BULLET:
         if (t == T_FRICTION && !s->has_bullet) { s->has_bullet = 1; push(s, R_NUMBER, S_BULLET_FRICTION); return; }
+        if (t != T_FRICTION) { decline(s); return; }  /* rolling friction and the rest */
         break;
     case R_MATERIAL:
         if ((t == T_DIFFUSE || t == T_AMBIENT) && first_of(p, t)) {

@@ -10,7 +10,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .curves import rescaled
-from .model import Box, Capsule, Coupling, Cylinder, Dof, Inertial, Link, Mesh, Model, Sphere, Visual
+from .model import Box, Capsule, Contact, Coupling, Cylinder, Dof, Inertial, Link, Mesh, Model, Sphere, Visual
 from .transforms import Pose
 
 
@@ -64,6 +64,18 @@ def _scale_dof(d: Dof, u: Units, f) -> Dof:
         friction=f(d.friction, gen_force), armature=f(d.armature, gen_inertia))
 
 
+def _scale_contact(c: Contact, u: Units, f) -> Contact:
+    """Lengths (friction arms, margin, solimp's width) and stiffness and damping (force per
+    length: mass) scale; solref is per unit mass and length, so it does not."""
+    def opt(v, k):
+        return None if v is None else f(v, k)
+
+    solimp = None if c.solimp is None else tuple(f(v, u.length) if i == 2 else v for i, v in enumerate(c.solimp))
+    return replace(c, torsional=opt(c.torsional, u.length), rolling=opt(c.rolling, u.length),
+                   margin=opt(c.margin, u.length), stiffness=opt(c.stiffness, u.mass), damping=opt(c.damping, u.mass),
+                   solimp=solimp)
+
+
 def _scale_geometry(g, u: Units, f):
     L = u.length
     if isinstance(g, Mesh):
@@ -109,6 +121,8 @@ def _convert(model: Model, u: Units, f) -> Model:
         for g in (*lk.visuals, *lk.collisions):
             g.pose = pose(g.pose)
             g.geometry = _scale_geometry(g.geometry, u, f)
+        for c in lk.collisions:
+            c.contact = _scale_contact(c.contact, u, f)
     slides = {d.name for d in m.dofs if d.type == "slide"}
 
     def coupling(c: Coupling | None, out_factor: float) -> Coupling | None:

@@ -19,9 +19,9 @@ from lxml import etree
 from . import kept
 from .chains import DOF_TYPES, FlatJoint, FlatLink, expand, fold, mark_dummies, merge_massless_fixed, merged_note
 from .files import relative_meshes, resolve_mesh_uri
-from .meta import NAMESPACE, Meta, extras_for, joint_groups
-from .model import (WORLD, Box, Capsule, Collision, Cylinder, Dof, Inertial, Material, Mesh, Model, ModelError,
-                    Sphere, Visual)
+from .meta import NAMESPACE, Meta, apply_contact_extras, contact_extras, extras_for, joint_groups
+from .model import (WORLD, Box, Capsule, Collision, Contact, Cylinder, Dof, Inertial, Link, Material, Mesh, Model,
+                    ModelError, Sphere, Visual, shared_contact)
 from .sidecar import read_muscles_sidecar
 from .transforms import Pose
 from .units import SI, Units, from_units
@@ -110,9 +110,30 @@ def _write_link(robot, lk: FlatLink, offset: Pose) -> None:
         if c.friction is not None:
             _sub(ce, FRICTION, value=_num(c.friction))
     frictions = {c.friction for c in lk.collisions}
+    contact = None
     if len(frictions) == 1 and None not in frictions:
         # PyBullet's own URDF extension: friction is per link there.
-        _sub(_sub(el, "contact"), "lateral_friction", value=_num(frictions.pop()))
+        contact = _sub(el, "contact")
+        _sub(contact, "lateral_friction", value=_num(frictions.pop()))
+    for field, tag in LINK_CONTACT.items():
+        if field in link_contact(lk):
+            if contact is None:
+                contact = _sub(el, "contact")
+            _sub(contact, tag, value=_num(getattr(lk.collisions[0].contact, field)))
+
+
+LINK_CONTACT = {"rolling": "rolling_friction", "torsional": "spinning_friction", "restitution": "restitution",
+                "stiffness": "stiffness", "damping": "damping"}
+"""Contact properties PyBullet's <contact> extension holds, per link."""
+
+
+def link_contact(lk: Link) -> tuple[str, ...]:
+    """The LINK_CONTACT properties a link's <contact> holds for all its collisions: those
+    set and the same on each (PyBullet needs stiffness and damping together)."""
+    out = list(shared_contact(lk.collisions, tuple(LINK_CONTACT)))
+    if ("stiffness" in out) != ("damping" in out):
+        out = [f for f in out if f not in ("stiffness", "damping")]
+    return tuple(out)
 
 
 def _write_joint(robot, j: FlatJoint, origin: Pose, extras: dict[str, dict]) -> None:
@@ -176,7 +197,7 @@ def urdf_tree(model: Model, units: Units = SI) -> etree._ElementTree:
         _write_joint(robot, j, frames[j.parent].inverse() @ frames[j.child], extras)
     meta = Meta(units=units, joint_dofs=joint_groups(model), model_name=model.name,
                 dummy_links=[lk.name for lk in flat_links if lk.dummy], dof_extras=extras,
-                kept=model.meta.get(kept.KEY, []))
+                kept=model.meta.get(kept.KEY, []), contacts=contact_extras(model, lambda lk, c: link_contact(lk)))
     meta_el = etree.Element(META)
     meta_el.text = meta.to_json()
     robot.insert(1, meta_el)
@@ -302,6 +323,13 @@ class _Reader(FileReader):
                           to_link @ self.origin(v, f"{where}/visual[{k}]"), self.material(v, f"{where}/visual[{k}]"))
                    for k, v in enumerate(el.findall("visual"))]
         link_friction = self.link_friction(el, where)
+        values = {}
+        for field, tag in LINK_CONTACT.items():
+            e = el.find(f"contact/{tag}")
+            if e is not None:
+                values[field] = self.number(e, "value", f"{where}/contact/{tag}", required=True)
+                if values[field] < 0:
+                    self.fail(f"{where}/contact/{tag}", f"is {values[field]:g}; it must be >= 0")
         collisions = []
         for k, c in enumerate(el.findall("collision")):
             w = f"{where}/collision[{k}]"
@@ -309,7 +337,7 @@ class _Reader(FileReader):
             friction = link_friction if own is None else self.number(own, "value", f"{w}/scan2sim:friction",
                                                                      required=True)
             collisions.append(Collision(c.get("name") or f"{name}_collision_{k}", self.geometry(c, w),
-                                        to_link @ self.origin(c, w), friction))
+                                        to_link @ self.origin(c, w), friction, Contact(**values)))
         return FlatLink(name, pose, self.inertial(el, to_link, where), visuals, collisions)
 
     def read_joint(self, el) -> tuple[FlatJoint, Pose]:
@@ -490,6 +518,8 @@ def read_urdf(path: str | Path, units: Units | None = None, allow_outside_paths:
         merged = merge_massless_fixed(flat_links, flat_joints)
         mark_dummies(flat_links, flat_joints, None)
     links, joints = fold(flat_links, flat_joints, meta.joint_dofs if meta else None, source=reader.source)
+    if meta:
+        apply_contact_extras(links, meta.contacts, reader.source)
     muscles, wraps = read_muscles_sidecar(path)
     info = {"source": str(path), "source_units": file_units.name, **merged_note(merged)}
     try:

@@ -8,6 +8,7 @@ import numpy as np
 import pybullet as pb
 
 from scan2sim.errors import UserError
+from scan2sim.exporters.model import shared_contact
 from scan2sim.exporters.units import gravity
 
 from ..scene import Physics, Scene
@@ -137,6 +138,34 @@ class PyBulletEngine(Engine):
         for i, r in self._row.items():
             self._row_lookup[i + 1] = r
 
+    def _apply_contacts(self) -> None:
+        """The Model's contact properties, per link as PyBullet holds them: each one that
+        all of a link's collision shapes share; a link none of whose shapes collides
+        leaves every collision filter."""
+        model, u = self.source.model, self.u
+        if model is None:
+            return
+        for lk in model.links:
+            i = self._link_index.get(lk.name)
+            if i is None or not lk.collisions:
+                continue
+            shared = shared_contact(lk.collisions, ("torsional", "rolling", "restitution", "stiffness", "damping"))
+            frictions = {c.friction for c in lk.collisions}
+            args = {}
+            if len(frictions) == 1 and None not in frictions:  # PyBullet's SDF loader leaves it at 0.5
+                args["lateralFriction"] = float(frictions.pop())
+            for field, key, scale in (("torsional", "spinningFriction", u.length), ("rolling", "rollingFriction", u.length),
+                                      ("restitution", "restitution", 1.0)):
+                if field in shared:
+                    args[key] = float(shared[field]) * scale
+            if "stiffness" in shared and "damping" in shared:  # PyBullet takes the two together
+                args.update(contactStiffness=float(shared["stiffness"]) * u.mass,
+                            contactDamping=float(shared["damping"]) * u.mass)
+            if args:
+                pb.changeDynamics(self.body, i, physicsClientId=self.c, **args)
+            if not any(c.contact.collides for c in lk.collisions):
+                pb.setCollisionFilterGroupMask(self.body, i, 0, 0, physicsClientId=self.c)
+
     def _disable_default_motors(self):
         n = pb.getNumJoints(self.body, physicsClientId=self.c)
         pb.setJointMotorControlArray(self.body, list(range(n)), pb.VELOCITY_CONTROL, forces=[0.0] * n,
@@ -155,6 +184,7 @@ class PyBulletEngine(Engine):
                     # PyBullet pairs collide when (group A & mask B) OR (group B & mask A):
                     # a zero mask alone still collides with everything; the group must go too.
                     pb.setCollisionFilterGroupMask(self.body, i, 0, 0, physicsClientId=c)
+        self._apply_contacts()
         for a, b in scene.self_collisions:
             for n in (a, b):
                 if n not in self._link_index:
@@ -351,7 +381,7 @@ class PyBulletEngine(Engine):
 
     def observe(self) -> Observation:
         c, b, u = self.c, self.body, self.u
-        states = pb.getJointStates(b, self._dof_list, physicsClientId=c)
+        states = pb.getJointStates(b, self._dof_list, physicsClientId=c) if self._dof_list else ()  # None for []
         joints = np.array([(s[0], s[1], s[3]) for s in states]).reshape(-1, 3)
         q = joints[:, 0] / self._dof_pos_scale
         qd = joints[:, 1] / self._dof_pos_scale
