@@ -167,9 +167,13 @@ def _shape(draw, tag: str, names: list[str], odd: bool) -> str:
             f"<surface><friction><bullet><friction>{mu}</friction></bullet></friction></surface>",
             f"<surface><friction><ode/><ode><mu>{mu}</mu></ode></friction><friction><ode><mu>{other}</mu></ode>"
             "</friction></surface>",
-            f"<surface/><surface><contact/><friction><ode><mu> </mu></ode><bullet><friction>{mu}</friction>"
-            "</bullet></friction></surface>",
-            "<surface><bounce/></surface>"]))
+            *([f"<surface/><surface><contact/><friction><ode><mu> </mu></ode><bullet><friction>{mu}</friction>"
+               "</bullet></friction></surface>",
+               "<surface><bounce/></surface>",  # contact properties: the element reader's
+               f"<surface><bounce><restitution_coefficient>{other}</restitution_coefficient></bounce>"
+               f"<friction><torsional><coefficient>{mu}</coefficient></torsional></friction>"
+               f"<contact><collide_bitmask>{draw(st.sampled_from(['3', '0', '70000', '1.5']))}</collide_bitmask>"
+               f"<ode><kp>{mu}</kp></ode></contact></surface>"] if odd else [])]))
     return (f"<{tag}{name}>{draw(_filler(odd))}{_maybe(draw, draw(_pose(names, odd)))}{draw(_geometry(odd))}"
             f"{extra}</{tag}>")
 
