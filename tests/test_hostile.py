@@ -424,6 +424,20 @@ def sdf_cases():
         '<joint name="j2" type="revolute"><parent>b</parent><child>c</child><axis><xyz>0 0 1</xyz></axis></joint>'
         '<joint name="j3" type="revolute"><parent>c</parent><child>b</child><axis><xyz>0 0 1</xyz></axis></joint>'
         '</model></sdf>'), "")
+    def surface(inner):
+        return sdf(link_extra=f'<collision name="c"><geometry><sphere><radius>1</radius></sphere></geometry>'
+                              f'<surface>{inner}</surface></collision>')
+
+    case("contact-bitmask-huge", surface("<contact><collide_bitmask>70000</collide_bitmask></contact>"), "65535")
+    case("contact-bitmask-fraction", surface("<contact><collide_bitmask>1.5</collide_bitmask></contact>"), "whole")
+    case("restitution-negative", surface("<bounce><restitution_coefficient>-1</restitution_coefficient></bounce>"),
+         ">= 0")
+    case("contact-kp-nan", surface("<contact><ode><kp>nan</kp></ode></contact>"), "")
+    case("pose-quat-zero", sdf(link_extra='<pose rotation_format="quat_xyzw">0 0 0 0 0 0 0</pose>'), "zero")
+    case("meta-kept-damaged", edit_xml("fly.sdf", "bad.sdf", '"format_version"', '"kept":[{"xml":3},1],"format_version"'),
+         "kept elements is damaged")
+    case("meta-contacts-damaged", edit_xml("fly.sdf", "bad.sdf", '"format_version"',
+                                           '"contacts":{"Thorax#0":{"condim":"six"}},"format_version"'), "damaged")
     case("convert-no-ext", None, "format", argv=["convert", "fly.sdf", "out.weird"])
     case("convert-from-bad", None, "--from", argv=["convert", "fly.sdf", "o.xml", "--from", "obj"])
     case("units-bad", None, "--units", argv=["convert", "fly.sdf", "o.xml", "--units", "furlongs"])
@@ -450,6 +464,9 @@ def mjcf_cases():
          "leaves|include")
     case("pos-nan", edit_xml("fly.xml", "bad.xml", 'pos="', 'pos="nan nan nan" x="'), "")
     case("mass-negative", edit_xml("fly.xml", "bad.xml", 'mass="', 'mass="-1" y="'), "")
+    case("condim-five", edit_xml("fly.xml", "bad.xml", 'group="3"', 'group="3" condim="5"'), "condim")
+    case("margin-negative", edit_xml("fly.xml", "bad.xml", 'group="3"', 'group="3" margin="-1"'), ">= 0")
+    case("solref-words", edit_xml("fly.xml", "bad.xml", 'group="3"', 'group="3" solref="a b"'), "")
     case("not-mujoco-root", text("bad.xml", '<?xml version="1.0"?><robot name="x"/>'), "")
     case("no-worldbody", text("bad.xml", '<mujoco model="m"/>'), "")
     return c
@@ -473,6 +490,10 @@ def urdf_cases():
     case("mass-negative", edit_xml("fly.urdf", "bad.urdf", 'mass value="', 'mass value="-1" x="'), "")
     case("origin-nan", edit_xml("fly.urdf", "bad.urdf", 'xyz="', 'xyz="nan 0 0" q="'), "")
     case("axis-words", edit_xml("fly.urdf", "bad.urdf", '<axis xyz="', '<axis xyz="a b c" q="'), "")
+    case("contact-negative", edit_xml("fly.urdf", "bad.urdf", "</inertial>",
+                                      '</inertial><contact><rolling_friction value="-1"/></contact>'), ">= 0")
+    case("contact-no-value", edit_xml("fly.urdf", "bad.urdf", "</inertial>",
+                                      '</inertial><contact><restitution/></contact>'), "value")
     case("not-robot", text("bad.urdf", '<?xml version="1.0"?><sdf/>'), "")
     case("joint-no-child", text("bad.urdf", '<?xml version="1.0"?><robot name="r"><link name="a"/>'
                                             '<joint name="j" type="revolute"><parent link="a"/></joint></robot>'), "")
