@@ -89,6 +89,18 @@ class _Attrs:
         return value
 
 
+def _default_kinds(within: str, tag: str) -> tuple[str, ...]:
+    """The <default> element kinds that apply to a `tag` element inside `within` (a
+    section name, "worldbody", "body:NAME" or an element tag), as MuJoCo applies them."""
+    if within in ("worldbody", "frame") or within.startswith("body:") or within == "body":
+        return (tag,) if tag in ("geom", "site", "camera", "light", "joint") else ()
+    if within == "actuator":
+        return ("general", tag) if tag != "general" else ("general",)
+    return {("tendon", "fixed"): ("tendon",), ("tendon", "spatial"): ("tendon",), ("asset", "material"): ("material",),
+            ("asset", "mesh"): ("mesh",), ("contact", "pair"): ("pair",)}.get((within, tag)) or (
+        ("equality",) if within == "equality" else ())
+
+
 class _Reader:
     def __init__(self, path: Path, root, model_dir: Path | None, allow_outside: bool):
         self.path = path
@@ -124,11 +136,16 @@ class _Reader:
             if not isinstance(e.tag, str):
                 continue
             tag = local(e.tag)
-            cls = e.get("class") or (childclass if e is el else None) or "main"
-            explicit = dict(e.attrib)
-            for key, value in self.classes.get(cls, {}).get(tag, {}).items():
-                e.set(key, explicit.get(key, value))
-            e.attrib.pop("class", None)
+            within = parent if e is el else local(e.getparent().tag)
+            kinds = _default_kinds(within, tag)
+            if kinds:
+                cls = e.get("class") or (childclass if e is el else None) or "main"
+                explicit = dict(e.attrib)
+                for kind in kinds:
+                    for key, value in self.classes.get(cls, {}).get(kind, {}).items():
+                        if not (tag == "fixed" and key in ("width", "material", "rgba")):  # spatial only
+                            e.set(key, explicit.get(key, value))
+                e.attrib.pop("class", None)
             if any(k in e.attrib for k in ORIENTATIONS if k != "quat"):
                 q = self.rotation(_Attrs(self, dict(e.attrib), f"{tag} {e.get('name')!r}"))
                 for k in ORIENTATIONS:
@@ -173,6 +190,7 @@ class _Reader:
         low, high = a.floats("inertiagrouprange", 2, (0, 5))
         self.inertia_groups = (int(low), int(high))
         self.boundmass, self.boundinertia = a.number("boundmass", 0.0), a.number("boundinertia", 0.0)
+        self.settotalmass = a.number("settotalmass", -1.0)
         if self.boundmass < 0 or self.boundinertia < 0:
             a.fail("boundmass and boundinertia must be >= 0")
         self.autolimits = a.choice("autolimits", ("true", "false"), "true") == "true"
@@ -824,11 +842,26 @@ def read_mjcf(path: str | Path, units: Units | None = None, allow_outside_paths:
             for d in j.dofs:
                 d.coupling = couplings.get(d.name)
                 d.default = defaults.get(d.name, 0.0)
+    if r.settotalmass > 0:
+        # The compiler scales every body's mass and inertia to this total.
+        total = sum(lk.inertial.mass for lk in tree.links if lk.inertial is not None)
+        if total > 0:
+            k = r.settotalmass / total
+            for lk in tree.links:
+                if lk.inertial is not None:
+                    i = lk.inertial
+                    lk.inertial = Inertial(i.mass * k, i.com, tuple(v * k for v in i.inertia))
     if r.meta:
         apply_contact_extras(tree.links, r.meta.contacts, r.source)
     file_units = units or (r.meta.units if r.meta else SI)
     meta = dict(r.extras.get("model_meta", {}))
     meta.update(source=str(path), source_units=file_units.name)
+    # A material only kept elements use (a floor's) is kept with them; the writer writes the visuals' own.
+    wanted = {e.get("material") for _, el in r.kept for e in el.iter() if isinstance(e.tag, str) and e.get("material")}
+    wanted -= {v.material.name for lk in tree.links for v in lk.visuals if v.material is not None}
+    for el in r.root.findall("asset/material"):
+        if el.get("name") in wanted:
+            r.keep("asset", el)
     fresh = [kept.entry("mjcf", parent, el, file_units.name) for parent, el in r.kept]
     meta[kept.KEY] = kept.entries(meta.get(kept.KEY), "mjcf", fresh)
     if not meta[kept.KEY]:

@@ -234,3 +234,25 @@ def test_the_engines_simulate_the_model_not_the_kept_scene(tmp_path):
     compiled = mujoco.MjModel.from_xml_path(str(source.path))
     assert compiled.nsensor == 0 and compiled.nkey == 0 and compiled.ngeom == len(
         [g for lk in model.links for g in (*lk.visuals, *lk.collisions)])
+
+
+def test_kept_elements_take_only_their_own_kind_of_default_and_their_materials(tmp_path):
+    """A fixed tendon's <joint> takes no joint defaults (MuJoCo refuses a tendon joint with
+    armature), and a material only a kept floor uses is kept with it."""
+    (tmp_path / "t.xml").write_text("""<mujoco>
+  <default><joint armature="0.02" damping="1"/><tendon width="0.01" stiffness="3"/><general ctrlrange="-2 2"/></default>
+  <asset><material name="MatPlane" rgba="0.2 0.3 0.4 1"/></asset>
+  <worldbody><geom name="floor" type="plane" size="5 5 0.1" material="MatPlane"/>
+    <body name="a"><joint name="j1" axis="0 1 0"/><geom type="sphere" size="0.1" mass="1"/>
+      <body name="b" pos="0.3 0 0"><joint name="j2" axis="0 1 0"/><geom type="sphere" size="0.1" mass="1"/></body>
+    </body></worldbody>
+  <tendon><fixed name="t"><joint joint="j1" coef="1"/><joint joint="j2" coef="-1"/></fixed></tendon>
+  <actuator><motor name="m" joint="j1"/></actuator>
+</mujoco>
+""")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        out = write_model(read_model(tmp_path / "t.xml"), tmp_path / "out" / "t.xml")
+    a, b = mujoco.MjModel.from_xml_path(str(tmp_path / "t.xml")), mujoco.MjModel.from_xml_path(str(out))
+    assert b.tendon_stiffness[0] == a.tendon_stiffness[0] == 3 and np.allclose(b.actuator_ctrlrange, a.actuator_ctrlrange)
+    assert np.allclose(b.mat_rgba[b.material("MatPlane").id], (0.2, 0.3, 0.4, 1))

@@ -555,3 +555,19 @@ def test_units_override_and_file_units(insect, tmp_path):
     as_si = read_mjcf(path, units=SI)
     assert math.isclose(as_si.link("Head").inertial.mass, insect.link("Head").inertial.mass * 1e3, rel_tol=1e-12)
     assert read_mjcf(path, units=MM_G).meta["source_units"] == "mm-g"
+
+
+def test_settotalmass_scales_masses_and_inertias_as_mujoco_does(tmp_path):
+    import mujoco
+    path = tmp_path / "m.xml"
+    path.write_text("""<mujoco><compiler settotalmass="14" inertiafromgeom="true"/>
+  <worldbody><body name="a"><freejoint/><geom type="box" size="0.1 0.2 0.3" density="500"/>
+    <body name="b" pos="0.5 0 0"><joint axis="0 1 0"/><geom type="capsule" fromto="0 0 0 0.3 0 0" size="0.05"/></body>
+  </body></worldbody></mujoco>""")
+    m = read_mjcf(path)
+    compiled = mujoco.MjModel.from_xml_path(str(path))
+    for name in ("a", "b"):
+        lk, body = m.link(name), compiled.body(name)
+        assert lk.inertial.mass == pytest.approx(float(body.mass[0]), rel=1e-12)
+        assert np.allclose(np.sort(np.linalg.eigvalsh(lk.inertial.tensor)), np.sort(body.inertia), rtol=1e-9)
+    assert m.total_mass() == pytest.approx(14.0, rel=1e-12)

@@ -1,0 +1,88 @@
+"""Published model files, read and written back, against their own simulators: MJCF
+suites of gymnasium (tests/corpus/gymnasium, MIT; see its LICENSE) compiled by MuJoCo,
+and URDF files that PyBullet ships (pybullet_data) loaded by PyBullet. The corpus and
+what it does not read yet are listed in docs/model.md."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pybullet as pb
+import pybullet_data
+import pytest
+
+from scan2sim.exporters.formats import read_model, write_model
+
+GYM = Path(__file__).parent / "corpus" / "gymnasium"
+MJCF_FILES = ["ant.xml", "half_cheetah.xml", "humanoid.xml", "humanoidstandup.xml", "inverted_double_pendulum.xml",
+              "inverted_pendulum.xml", "point.xml", "swimmer.xml"]
+URDF_FILES = ["r2d2.urdf", "racecar/racecar.urdf", "a1/a1.urdf"]
+
+
+def _colliding_body_pairs(m) -> set[tuple[int, int]]:
+    """Pairs of bodies with geoms whose masks let them collide (MuJoCo's rule)."""
+    out = set()
+    for i in range(m.ngeom):
+        for j in range(i + 1, m.ngeom):
+            bi, bj = int(m.geom_bodyid[i]), int(m.geom_bodyid[j])
+            if bi != bj and (m.geom_contype[i] & m.geom_conaffinity[j] or m.geom_contype[j] & m.geom_conaffinity[i]):
+                out.add((min(bi, bj), max(bi, bj)))
+    return out
+
+
+@pytest.mark.parametrize("name", MJCF_FILES)
+def test_published_mjcf_compiles_and_moves_as_the_original(tmp_path, name):
+    src = GYM / name
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # nothing the file holds is left out on the way back
+        out = write_model(read_model(src), tmp_path / "out" / name)
+    a, b = mujoco.MjModel.from_xml_path(str(src)), mujoco.MjModel.from_xml_path(str(out))
+    assert b.nbody == a.nbody
+    for i in range(a.nbody):  # an unnamed body gets a name; the order is the file's
+        assert not a.body(i).name or a.body(i).name == b.body(i).name
+    da, db = mujoco.MjData(a), mujoco.MjData(b)
+    mujoco.mj_forward(a, da)
+    mujoco.mj_forward(b, db)
+    extent = float(np.abs(da.xpos).max())
+    assert np.allclose(b.body_mass, a.body_mass, rtol=1e-9, atol=0)
+    assert np.abs(db.xpos - da.xpos).max() <= 1e-6 * extent
+    assert np.allclose(np.sort(b.body_inertia, axis=1), np.sort(a.body_inertia, axis=1), rtol=1e-6,
+                       atol=1e-12 * float(a.body_inertia.max()))
+    assert b.njnt == a.njnt and np.allclose(b.jnt_range, a.jnt_range)
+    assert _colliding_body_pairs(b) == _colliding_body_pairs(a)
+    assert (b.nq, b.nv, b.nu) == (a.nq, a.nv, a.nu)
+    for _ in range(200):
+        mujoco.mj_step(a, da)
+        mujoco.mj_step(b, db)
+    assert np.abs(db.qpos - da.qpos).max() <= 1e-6 * max(1.0, extent)
+
+
+def _pybullet_links(path: Path) -> dict[str, tuple[float, np.ndarray]]:
+    c = pb.connect(pb.DIRECT)
+    try:
+        body = pb.loadURDF(str(path), physicsClientId=c, flags=pb.URDF_USE_INERTIA_FROM_FILE)
+        base = pb.getBasePositionAndOrientation(body, physicsClientId=c)[0]
+        out = {pb.getBodyInfo(body, physicsClientId=c)[0].decode(): (pb.getDynamicsInfo(body, -1, physicsClientId=c)[0],
+                                                                     np.array(base))}
+        for i in range(pb.getNumJoints(body, physicsClientId=c)):
+            name = pb.getJointInfo(body, i, physicsClientId=c)[12].decode()
+            state = pb.getLinkState(body, i, computeForwardKinematics=True, physicsClientId=c)
+            out[name] = (pb.getDynamicsInfo(body, i, physicsClientId=c)[0], np.array(state[4]))
+        return out
+    finally:
+        pb.disconnect(c)
+
+
+@pytest.mark.parametrize("name", URDF_FILES)
+def test_published_urdf_loads_in_pybullet_as_the_original(tmp_path, name):
+    src = Path(pybullet_data.getDataPath()) / name
+    out = write_model(read_model(src), tmp_path / "out" / Path(name).name)
+    a, b = _pybullet_links(src), _pybullet_links(out)
+    assert set(a) == set(b)
+    extent = max(float(np.abs(p).max()) for _, p in a.values())
+    for link, (mass, pos) in a.items():
+        assert b[link][0] == pytest.approx(mass, rel=1e-9, abs=1e-12), link
+        assert np.abs(b[link][1] - pos).max() <= 1e-6 * extent, link
