@@ -63,6 +63,19 @@ def entries(previous, fmt: str, fresh: list[dict]) -> list[dict]:
     return [e for e in previous if e["format"] != fmt] + fresh
 
 
+def record(info: dict, previous, fmt: str, unread, units: str, source: str) -> None:
+    """Put the kept list of a model read from a `fmt` file into its meta dict `info`:
+    `unread` (parent, element) pairs of the file, `previous` its metadata block's list."""
+    try:
+        found = entries(previous, fmt, [entry(fmt, parent, el, units) for parent, el in unread])
+    except ModelError as e:
+        raise ModelError(e.problems, source=source) from None
+    if found:
+        info[KEY] = found
+    else:
+        info.pop(KEY, None)
+
+
 def tag_of(e: dict) -> str:
     if isinstance(e.get("tag"), str):
         return e["tag"]

@@ -862,9 +862,6 @@ def read_mjcf(path: str | Path, units: Units | None = None, allow_outside_paths:
     for el in r.root.findall("asset/material"):
         if el.get("name") in wanted:
             r.keep("asset", el)
-    fresh = [kept.entry("mjcf", parent, el, file_units.name) for parent, el in r.kept]
-    meta[kept.KEY] = kept.entries(meta.get(kept.KEY), "mjcf", fresh)
-    if not meta[kept.KEY]:
-        del meta[kept.KEY]
+    kept.record(meta, meta.get(kept.KEY), "mjcf", r.kept, file_units.name, r.source)
     name = r.root.get("model") or (r.meta.model_name if r.meta else None) or path.stem
     return from_units(Model(name, tree.links, tree.joints, muscles, meta, wraps), file_units)

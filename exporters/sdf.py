@@ -497,13 +497,7 @@ def _model(path: Path, name: str | None, meta: Meta | None, units: Units | None,
                         setattr(j.dofs[i], key, float(value))
     muscles, wraps = read_muscles_sidecar(path)
     info = {"source": str(path), "source_units": file_units.name, **merged_note(merged)}
-    try:
-        found = kept.entries(meta.kept if meta else None, "sdf",
-                             [kept.entry("sdf", parent, el, file_units.name) for parent, el in unread])
-    except ModelError as e:
-        raise ModelError(e.problems, source=reader.source) from None
-    if found:
-        info[kept.KEY] = found
+    kept.record(info, meta.kept if meta else None, "sdf", unread, file_units.name, reader.source)
     return from_units(Model(name or path.stem, links, model_joints, muscles, info, wraps), file_units)
 
 

@@ -522,13 +522,7 @@ def read_urdf(path: str | Path, units: Units | None = None, allow_outside_paths:
         apply_contact_extras(links, meta.contacts, reader.source)
     muscles, wraps = read_muscles_sidecar(path)
     info = {"source": str(path), "source_units": file_units.name, **merged_note(merged)}
-    try:
-        found = kept.entries(meta.kept if meta else None, "urdf",
-                             [kept.entry("urdf", parent, el, file_units.name) for parent, el in unread])
-    except ModelError as e:
-        raise ModelError(e.problems, source=reader.source) from None
-    if found:
-        info[kept.KEY] = found
+    kept.record(info, meta.kept if meta else None, "urdf", unread, file_units.name, reader.source)
     model = Model(root.get("name") or (meta.model_name if meta else None) or path.stem, links, joints,
                   muscles, info, wraps)
     return from_units(model, file_units)
