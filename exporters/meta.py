@@ -25,6 +25,8 @@ class Meta:
     model_name: str | None = None
     kept: list[dict] = field(default_factory=list)
     """What readers kept of foreign files (kept.py)."""
+    couplings: dict[str, dict] = field(default_factory=dict)
+    """DoF name -> its coupling (model.json's form) where the format cannot write it."""
     contacts: dict[str, dict] = field(default_factory=dict)
     """"LINK#k" (the link's k-th collision) -> contact properties the format has no field for."""
 
@@ -35,6 +37,8 @@ class Meta:
             d["kept"] = self.kept
         if self.contacts:
             d["contacts"] = self.contacts
+        if self.couplings:
+            d["couplings"] = self.couplings
         return json.dumps(d, sort_keys=True, separators=(",", ":"))
 
     @classmethod
@@ -47,7 +51,8 @@ class Meta:
                 raise ModelError(f"{source}: written by a newer scan2sim (format {d['format_version']}); upgrade scan2sim")
             return cls(units=units_named(d.get("units", "si")), joint_dofs=dict(d.get("joints", {})),
                        dummy_links=list(d.get("dummy_links", [])), dof_extras=dict(d.get("dof_extras", {})),
-                       model_name=d.get("model"), kept=d.get("kept", []), contacts=dict(d.get("contacts", {})))
+                       model_name=d.get("model"), kept=d.get("kept", []), contacts=dict(d.get("contacts", {})),
+                       couplings=dict(d.get("couplings", {})))
         except ModelError:
             raise
         except (ValueError, TypeError, AttributeError) as e:
@@ -101,3 +106,21 @@ def apply_contact_extras(links, contacts: dict, source: str) -> None:
         except ValueError as e:
             raise ModelError(f"{source}: the scan2sim metadata block's contact of {key!r} is damaged ({e}); "
                              "re-export the model") from None
+
+
+def coupling_extras(model: Model, written=lambda d: False) -> dict[str, dict]:
+    """The couplings of DoFs for which `written(dof)` is false, in model.json's form."""
+    from .model_json import _coupling
+    return {d.name: _coupling(d.coupling) for d in model.dofs if d.coupling is not None and not written(d)}
+
+
+def apply_coupling_extras(joints, couplings: dict, source: str) -> None:
+    from .model_json import _coupling_from
+    dofs = {d.name: d for j in joints for d in j.dofs}
+    for name, c in couplings.items():
+        if name in dofs:
+            try:
+                dofs[name].coupling = _coupling_from(c)
+            except (KeyError, TypeError, ValueError, AttributeError) as e:
+                raise ModelError(f"{source}: the scan2sim metadata block's coupling of {name!r} is damaged ({e}); "
+                                 "re-export the model") from None

@@ -19,7 +19,8 @@ from scan2sim.inputs import read_input_bytes
 from . import kept
 from .chains import DOF_TYPES, FlatJoint, FlatLink, expand, fold, mark_dummies, merge_massless_fixed, merged_note
 from .files import relative_meshes, resolve_mesh_uri
-from .meta import NAMESPACE, Meta, apply_contact_extras, contact_extras, extras_for, joint_groups
+from .meta import (NAMESPACE, Meta, apply_contact_extras, apply_coupling_extras, contact_extras, coupling_extras,
+                   extras_for, joint_groups)
 from .model import (WORLD, Box, Capsule, Collision, Contact, Cylinder, Dof, Inertial, Material, Mesh, Model, ModelError,
                     Sphere, Visual)
 from .sdf_native import scan
@@ -170,7 +171,7 @@ def sdf_tree(model: Model, units: Units = SI, flavor: str = "standard") -> etree
     meta = Meta(units=units, joint_dofs=joint_groups(model), model_name=model.name,
                 dummy_links=[lk.name for lk in flat_links if lk.dummy],
                 dof_extras=extras_for(model, _EXTRA_DOF_FIELDS), kept=model.meta.get(kept.KEY, []),
-                contacts=contact_extras(model, lambda lk, c: sdf_contact(c)))
+                contacts=contact_extras(model, lambda lk, c: sdf_contact(c)), couplings=coupling_extras(model))
     root = etree.Element("sdf", version=SDF_VERSION, nsmap={"scan2sim": NAMESPACE})
     model_el = _sub(root, "model", name=model.name)
     _sub(model_el, f"{{{NAMESPACE}}}meta", meta.to_json())
@@ -490,6 +491,7 @@ def _model(path: Path, name: str | None, meta: Meta | None, units: Units | None,
     links, model_joints = fold(flat_links, flat_joints, meta.joint_dofs if meta else None, source=reader.source)
     if meta:
         apply_contact_extras(links, meta.contacts, reader.source)
+        apply_coupling_extras(model_joints, meta.couplings, reader.source)
         for j in model_joints:
             for i, d in enumerate(j.dofs):
                 for key, value in meta.dof_extras.get(d.name, {}).items():

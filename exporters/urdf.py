@@ -19,9 +19,10 @@ from lxml import etree
 from . import kept
 from .chains import DOF_TYPES, FlatJoint, FlatLink, expand, fold, mark_dummies, merge_massless_fixed, merged_note
 from .files import relative_meshes, resolve_mesh_uri
-from .meta import NAMESPACE, Meta, apply_contact_extras, contact_extras, extras_for, joint_groups
-from .model import (WORLD, Box, Capsule, Collision, Contact, Cylinder, Dof, Inertial, Link, Material, Mesh, Model,
-                    ModelError, Sphere, Visual, shared_contact)
+from .meta import (NAMESPACE, Meta, apply_contact_extras, apply_coupling_extras, contact_extras, coupling_extras,
+                   extras_for, joint_groups)
+from .model import (WORLD, Box, Capsule, Collision, Contact, Coupling, Curve, Cylinder, Dof, Inertial, Link,
+                    Material, Mesh, Model, ModelError, Sphere, Visual, shared_contact)
 from .sidecar import read_muscles_sidecar
 from .transforms import Pose
 from .units import SI, Units, from_units
@@ -161,6 +162,16 @@ def _write_joint(robot, j: FlatJoint, origin: Pose, extras: dict[str, dict]) -> 
         _sub(el, "limit", **attrs, effort=value("effort", d.effort, UNSET),
              velocity=value("velocity", d.velocity, UNSET))
     _sub(el, "dynamics", damping=_num(d.damping), friction=_num(d.friction))
+    if mimics(d):
+        slope, intercept = d.coupling.curve.coefficients
+        _sub(el, "mimic", joint=d.coupling.coordinate, multiplier=_num(slope * d.coupling.curve.scale),
+             offset=_num(intercept * d.coupling.curve.scale))
+
+
+def mimics(d) -> bool:
+    """A coupling URDF's <mimic> holds: linear in one other DoF."""
+    c = d.coupling
+    return c is not None and c.coordinate is not None and c.curve.kind == "linear" and len(c.curve.coefficients) == 2
 
 
 def _unique_joint_names(flat_joints: list[FlatJoint]) -> None:
@@ -197,7 +208,8 @@ def urdf_tree(model: Model, units: Units = SI) -> etree._ElementTree:
         _write_joint(robot, j, frames[j.parent].inverse() @ frames[j.child], extras)
     meta = Meta(units=units, joint_dofs=joint_groups(model), model_name=model.name,
                 dummy_links=[lk.name for lk in flat_links if lk.dummy], dof_extras=extras,
-                kept=model.meta.get(kept.KEY, []), contacts=contact_extras(model, lambda lk, c: link_contact(lk)))
+                kept=model.meta.get(kept.KEY, []), contacts=contact_extras(model, lambda lk, c: link_contact(lk)),
+                couplings=coupling_extras(model, mimics))
     meta_el = etree.Element(META)
     meta_el.text = meta.to_json()
     robot.insert(1, meta_el)
@@ -353,9 +365,7 @@ class _Reader(FileReader):
                              "joints and a revolute joint through massless links")
         if kind not in DOF_TYPES:
             self.fail(where, f"type {kind!r} is not a URDF joint type; use revolute, continuous, prismatic or fixed")
-        if el.find("mimic") is not None:
-            self.fail(where, "mimics another joint; mimic joints are not supported by scan2sim: remove <mimic> "
-                             "(the joint then moves on its own) or couple the joints in your controller")
+        mimic = el.find("mimic")
         ends = []
         for role in ("parent", "child"):
             e = el.find(role)
@@ -386,6 +396,13 @@ class _Reader(FileReader):
         dof = Dof(name, dof_type, axis, lower, upper, self.number(limit, "effort", w), self.number(limit, "velocity", w),
                   damping=self.number(dyn, "damping", f"{where}/dynamics", 0.0),
                   friction=self.number(dyn, "friction", f"{where}/dynamics", 0.0))
+        if mimic is not None:
+            # q = multiplier * q(joint) + offset: a linear coupling (MuJoCo's URDF compiler makes it an equality).
+            other = (mimic.get("joint") or "").strip()
+            if not other:
+                self.fail(f"{where}/mimic", "has no joint attribute; name the joint it follows")
+            dof.coupling = Coupling(Curve("linear", (self.number(mimic, "multiplier", f"{where}/mimic", 1.0),
+                                                     self.number(mimic, "offset", f"{where}/mimic", 0.0))), other)
         return FlatJoint(name, ends[0], ends[1], pose, dof), origin
 
 
@@ -479,6 +496,11 @@ def read_urdf(path: str | Path, units: Units | None = None, allow_outside_paths:
         link_els.setdefault(name, el)
     read = [reader.read_joint(el) for el in root.findall("joint")]
     flat_joints = [j for j, _ in read]
+    moving = {j.name for j in flat_joints if j.dof is not None}
+    for j in flat_joints:
+        if j.dof is not None and j.dof.coupling is not None and j.dof.coupling.coordinate not in moving:
+            reader.fail(f"joint {j.name!r}/mimic", f"follows joint {j.dof.coupling.coordinate!r}, which this file "
+                                                   "does not have as a moving joint; name one that moves")
     origins = {j.child: o for j, o in read}
     root_name = _check_tree(reader, link_names, flat_joints)
     world = link_els.get(WORLD)
@@ -520,6 +542,7 @@ def read_urdf(path: str | Path, units: Units | None = None, allow_outside_paths:
     links, joints = fold(flat_links, flat_joints, meta.joint_dofs if meta else None, source=reader.source)
     if meta:
         apply_contact_extras(links, meta.contacts, reader.source)
+        apply_coupling_extras(joints, meta.couplings, reader.source)
     muscles, wraps = read_muscles_sidecar(path)
     info = {"source": str(path), "source_units": file_units.name, **merged_note(merged)}
     kept.record(info, meta.kept if meta else None, "urdf", unread, file_units.name, reader.source)

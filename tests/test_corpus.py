@@ -19,7 +19,7 @@ from scan2sim.exporters.formats import read_model, write_model
 GYM = Path(__file__).parent / "corpus" / "gymnasium"
 MJCF_FILES = ["ant.xml", "half_cheetah.xml", "humanoid.xml", "humanoidstandup.xml", "inverted_double_pendulum.xml",
               "inverted_pendulum.xml", "point.xml", "swimmer.xml"]
-URDF_FILES = ["r2d2.urdf", "racecar/racecar.urdf", "a1/a1.urdf"]
+URDF_FILES = ["r2d2.urdf", "racecar/racecar.urdf", "a1/a1.urdf", "franka_panda/panda.urdf"]
 
 
 def _colliding_body_pairs(m) -> set[tuple[int, int]]:
@@ -81,8 +81,9 @@ def test_published_urdf_loads_in_pybullet_as_the_original(tmp_path, name):
     src = Path(pybullet_data.getDataPath()) / name
     out = write_model(read_model(src), tmp_path / "out" / Path(name).name)
     a, b = _pybullet_links(src), _pybullet_links(out)
-    assert set(a) == set(b)
+    # Only massless frames on fixed joints may go: they merge into their parent link.
+    assert set(b) <= set(a) and all(a[n][0] == 0 for n in set(a) - set(b))
     extent = max(float(np.abs(p).max()) for _, p in a.values())
-    for link, (mass, pos) in a.items():
-        assert b[link][0] == pytest.approx(mass, rel=1e-9, abs=1e-12), link
-        assert np.abs(b[link][1] - pos).max() <= 1e-6 * extent, link
+    for link, (mass, pos) in b.items():
+        assert mass == pytest.approx(a[link][0], rel=1e-9, abs=1e-12), link
+        assert np.abs(pos - a[link][1]).max() <= 1e-6 * extent, link

@@ -487,7 +487,7 @@ HOSTILE = {
     "two_roots": (_robot(_LINK.format("a"), _LINK.format("b")), "2 separate trees"),
     "mimic": (_robot(_LINK.format("a"), _LINK.format("b"),
                      _joint("j", "a", "b", extra='<limit lower="-1" upper="1" effort="1" velocity="1"/>'
-                                                 '<mimic joint="k"/>')), "mimic joints are not supported"),
+                                                 '<mimic joint="k"/>')), "follows joint 'k', which this file does not have"),
     "planar": (_robot(_LINK.format("a"), _LINK.format("b"), _joint("j", "a", "b", "planar", "")),
                "planar joint, which scan2sim does not support"),
     "floating": (_robot(_LINK.format("a"), _LINK.format("b"), _joint("j", "a", "b", "floating", "")),
@@ -609,3 +609,30 @@ def test_massless_links_on_fixed_joints_merge_into_their_neighbours(tmp_path):
         pybullet.disconnect(cid)
     # PyBullet places the root link (base_footprint) at the origin, as the Model does.
     assert np.allclose(np.subtract(box, base), world, atol=1e-9), (box, base, world)
+
+
+def test_mimic_joints_read_as_linear_couplings_and_come_back(tmp_path):
+    import mujoco
+    from scan2sim.exporters.formats import read_model, write_model
+    src = tmp_path / "g.urdf"
+    inertial = ('<inertial><mass value="0.1"/><inertia ixx="1e-4" iyy="1e-4" izz="1e-4" ixy="0" ixz="0" iyz="0"/>'
+                '</inertial>')
+    src.write_text(f"""<?xml version="1.0"?><robot name="g">
+  <link name="palm">{inertial}</link><link name="f1">{inertial}</link><link name="f2">{inertial}</link>
+  <joint name="j1" type="prismatic"><parent link="palm"/><child link="f1"/><axis xyz="0 1 0"/>
+    <limit lower="0" upper="0.04" effort="20" velocity="0.2"/></joint>
+  <joint name="j2" type="prismatic"><parent link="palm"/><child link="f2"/><axis xyz="0 -1 0"/>
+    <limit lower="0" upper="0.04" effort="20" velocity="0.2"/><mimic joint="j1" multiplier="2" offset="0.001"/></joint>
+</robot>""")
+    model = read_model(src)
+    c = {d.name: d for d in model.dofs}["j2"].coupling
+    assert c.coordinate == "j1" and c.curve.kind == "linear" and c.curve.coefficients == (2.0, 0.001)
+    out = write_model(model, tmp_path / "out" / "g.urdf")
+    assert subprocess.run([CHECK_URDF, str(out)], capture_output=True).returncode == 0
+    back = {d.name: d for d in read_model(out).dofs}["j2"].coupling
+    assert back == c
+    sdf = write_model(model, tmp_path / "sdf" / "g.sdf")  # SDF has no mimic: the metadata block carries it
+    assert {d.name: d for d in read_model(sdf).dofs}["j2"].coupling == c
+    xml = write_model(model, tmp_path / "mjcf" / "g.xml")
+    m = mujoco.MjModel.from_xml_path(str(xml))
+    assert m.neq == 1 and np.allclose(m.eq_data[0][:2], (0.001, 2.0))  # MuJoCo's joint equality: polycoef
