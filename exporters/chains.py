@@ -298,6 +298,38 @@ def merge_massless_fixed(flat_links: list[FlatLink], flat_joints: list[FlatJoint
     return merged
 
 
+NOMINAL_KEY = "nominal_mass_links"
+"""The model meta entry naming the links weld_massless_base gave a nominal mass."""
+NOMINAL_MASS_SHARE = 1e-6
+"""A welded massless link's nominal mass, as a share of the model's other mass."""
+
+
+def weld_massless_base(flat_links: list[FlatLink], flat_joints: list[FlatJoint]) -> list[str]:
+    """PyBullet's rule for a massless base: it is fixed to the world. A massless root
+    link (what merging left) gets a fixed joint to the world, and it and any massless
+    link already welded to the world get a nominal mass (NOMINAL_MASS_SHARE of the
+    rest, a tiny round inertia): a welded body's mass moves nothing, and a Model link
+    has one. Changes the lists in place; the names of the links given a mass."""
+    def massless(lk: FlatLink) -> bool:  # a negative or unreadable mass stays the checks' to refuse
+        return lk.inertial is None or lk.inertial.mass == 0
+
+    by_child = {j.child: j for j in flat_joints}
+    welded = [lk for lk in flat_links if massless(lk) and (
+        lk.name not in by_child or (by_child[lk.name].parent == WORLD and by_child[lk.name].dof is None))]
+    if not welded:
+        return []
+    rest = sum(lk.inertial.mass for lk in flat_links if not massless(lk) and lk.inertial.mass > 0)
+    size = max((float(np.linalg.norm(lk.pose.xyz)) for lk in flat_links), default=0.0) or 1.0
+    mass = NOMINAL_MASS_SHARE * rest if rest > 0 else NOMINAL_MASS_SHARE
+    moment = mass * (1e-3 * size) ** 2
+    for lk in welded:
+        if lk.name not in by_child:
+            flat_joints.append(FlatJoint(f"{lk.name}_to_world", WORLD, lk.name, Pose(), None))
+        com = lk.inertial.com if lk.inertial is not None else (0.0, 0.0, 0.0)  # PyBullet's base frame
+        lk.inertial = Inertial(mass, com, (moment, moment, moment, 0.0, 0.0, 0.0))
+    return [lk.name for lk in welded]
+
+
 def merged_note(merged: dict[str, str]) -> dict:
     """The model meta entry that says which massless links were merged (and into what)."""
     return {"merged_massless_links": dict(merged)} if merged else {}

@@ -8,6 +8,7 @@ import warnings
 from pathlib import Path
 
 from . import kept
+from .chains import NOMINAL_KEY
 from .checks import model_problems, principal_moments, units_hint
 from .collector import collector_paused
 from .formats import FORMATS, format_of, output_units, read_model, write_model
@@ -47,6 +48,11 @@ def _checked(args, model) -> None:
         shown = ", ".join(f"{a} into {b}" for a, b in list(merged.items())[:5]) + (", ..." if len(merged) > 5 else "")
         print(f"scan2sim: note: {args.input}: {len(merged)} massless links held by fixed joints are frames, not "
               f"bodies, and were merged ({shown})", file=sys.stderr)
+    nominal = model.meta.get(NOMINAL_KEY)
+    if nominal:
+        print(f"scan2sim: note: {args.input}: {len(nominal)} massless link{'s' if len(nominal) > 1 else ''} at the "
+              f"base ({', '.join(nominal[:5])}{', ...' if len(nominal) > 5 else ''}) {'are' if len(nominal) > 1 else 'is'} "
+              "fixed to the world, as PyBullet fixes a massless base, with a nominal mass", file=sys.stderr)
     hint = units_hint(model, model.meta.get("source_units", "si"), moments)
     if hint:
         print(f"scan2sim: warning: {args.input}: {hint}", file=sys.stderr)

@@ -17,7 +17,8 @@ import numpy as np
 from lxml import etree
 
 from . import kept
-from .chains import DOF_TYPES, FlatJoint, FlatLink, expand, fold, mark_dummies, merge_massless_fixed, merged_note
+from .chains import (DOF_TYPES, NOMINAL_KEY, FlatJoint, FlatLink, expand, fold, mark_dummies, merge_massless_fixed,
+                     merged_note, weld_massless_base)
 from .files import relative_meshes, resolve_mesh_uri
 from .meta import (NAMESPACE, Meta, apply_contact_extras, apply_coupling_extras, contact_extras, coupling_extras,
                    extras_for, joint_groups)
@@ -85,10 +86,26 @@ def _geometry(parent, g) -> None:
         raise TypeError(f"unknown geometry {g!r}")
 
 
-def _write_link(robot, lk: FlatLink, offset: Pose) -> None:
+def _welded_base(model: Model) -> str | None:
+    """The root a reader welded to the world because it was massless (weld_massless_base),
+    where it still sits at the model origin: written back as it was found, a massless
+    URDF root with no world link, which PyBullet fixes."""
+    j = model.world_joint
+    if j is None or not j.is_fixed or j.child not in model.meta.get(NOMINAL_KEY, ()) or \
+            j.name != f"{j.child}_to_world" or not (model.root.pose @ j.pose).is_identity(1e-12):
+        return None
+    return j.child
+
+
+def _write_link(robot, lk: FlatLink, offset: Pose, massless: bool = False) -> None:
     """`offset`: the Model link frame relative to the URDF link frame (the joint frame)."""
     el = _sub(robot, "link", name=lk.name)
-    if lk.inertial is not None:
+    if massless:
+        ine = _sub(el, "inertial")
+        _sub(ine, "origin", xyz=_vec(offset.transform_point(lk.inertial.com)), rpy="0.0 0.0 0.0")
+        _sub(ine, "mass", value="0")
+        _sub(ine, "inertia", ixx="0", ixy="0", ixz="0", iyy="0", iyz="0", izz="0")
+    elif lk.inertial is not None:
         i = lk.inertial
         inertia = i.rotated(offset.rotation).inertia if _rotates(offset) else i.inertia
         ixx, iyy, izz, ixy, ixz, iyz = inertia
@@ -197,15 +214,20 @@ def urdf_tree(model: Model, units: Units = SI) -> etree._ElementTree:
 
     robot = etree.Element("robot", name=model.name, nsmap={"scan2sim": NAMESPACE})
     robot.append(etree.Comment(f" written by scan2sim in {units.name} units (see docs/urdf.md) "))
+    welded = _welded_base(model)
     if model.base == "free":
         _origin(robot, frames[model.root.name], ROOT_POSE)
-    else:
+    elif welded is None:
         _sub(robot, "link", name=WORLD)
     for lk in flat_links:
         j = by_child.get(lk.name)
-        _write_link(robot, lk, Pose() if j is None else j.pose.inverse())
+        # A link read as massless and welded to the world is written as it was found.
+        _write_link(robot, lk, Pose() if j is None else j.pose.inverse(),
+                    massless=lk.name in model.meta.get(NOMINAL_KEY, ())
+                    and (lk.name == welded or (j is not None and j.parent == WORLD and j.dof is None)))
     for j in flat_joints:
-        _write_joint(robot, j, frames[j.parent].inverse() @ frames[j.child], extras)
+        if not (welded and j.child == welded and j.parent == WORLD):
+            _write_joint(robot, j, frames[j.parent].inverse() @ frames[j.child], extras)
     meta = Meta(units=units, joint_dofs=joint_groups(model), model_name=model.name,
                 dummy_links=[lk.name for lk in flat_links if lk.dummy], dof_extras=extras,
                 kept=model.meta.get(kept.KEY, []), contacts=contact_extras(model, lambda lk, c: link_contact(lk)),
@@ -535,16 +557,19 @@ def read_urdf(path: str | Path, units: Units | None = None, allow_outside_paths:
     merged = {}
     if meta:
         _apply_extras(flat_joints, meta, reader)
+        nominal = weld_massless_base(flat_links, flat_joints)
         mark_dummies(flat_links, flat_joints, set(meta.dummy_links))
     else:
         merged = merge_massless_fixed(flat_links, flat_joints)
+        nominal = weld_massless_base(flat_links, flat_joints)
         mark_dummies(flat_links, flat_joints, None)
     links, joints = fold(flat_links, flat_joints, meta.joint_dofs if meta else None, source=reader.source)
     if meta:
         apply_contact_extras(links, meta.contacts, reader.source)
         apply_coupling_extras(joints, meta.couplings, reader.source)
     muscles, wraps = read_muscles_sidecar(path)
-    info = {"source": str(path), "source_units": file_units.name, **merged_note(merged)}
+    info = {"source": str(path), "source_units": file_units.name, **merged_note(merged),
+            **({NOMINAL_KEY: nominal} if nominal else {})}
     kept.record(info, meta.kept if meta else None, "urdf", unread, file_units.name, reader.source)
     model = Model(root.get("name") or (meta.model_name if meta else None) or path.stem, links, joints,
                   muscles, info, wraps)

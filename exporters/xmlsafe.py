@@ -74,8 +74,27 @@ def check_xml_bytes(data: bytes, source: str, what: str = "XML") -> None:
                          "(they can read local files or expand without bound); remove the declaration")
 
 
+_VERSION = re.compile(rb"""(<\?xml\s+version\s*=\s*["'])([^"']*)(["'])""")
+
+
+def _as_tinyxml_reads(data: bytes) -> bytes:
+    """The document as TinyXML, the parser of PyBullet and urdfdom, takes it: whitespace
+    before the XML declaration and a declared version other than 1.0 or 1.1 (many
+    published URDFs say "0.0") do not stop it, and they stop libxml2."""
+    if not _ascii_compatible(data) or data.startswith(b"\xef\xbb\xbf"):
+        return data
+    stripped = data.lstrip()
+    if len(stripped) != len(data) and stripped.startswith(b"<?xml"):
+        data = stripped
+    m = _VERSION.match(data)
+    if m and m.group(2) not in (b"1.0", b"1.1"):
+        data = m.group(1) + b"1.0" + m.group(3) + data[m.end():]
+    return data
+
+
 def parse_xml_bytes(data: bytes, source: str, what: str = "XML") -> etree._Element:
     check_xml_bytes(data, source, what)
+    data = _as_tinyxml_reads(data)
     parser = etree.XMLParser(resolve_entities=False, no_network=True, load_dtd=False, dtd_validation=False,
                              huge_tree=False, remove_comments=True, remove_pis=True)
     try:

@@ -19,7 +19,9 @@ from scan2sim.exporters.formats import read_model, write_model
 GYM = Path(__file__).parent / "corpus" / "gymnasium"
 MJCF_FILES = ["ant.xml", "half_cheetah.xml", "humanoid.xml", "humanoidstandup.xml", "inverted_double_pendulum.xml",
               "inverted_pendulum.xml", "point.xml", "swimmer.xml"]
-URDF_FILES = ["r2d2.urdf", "racecar/racecar.urdf", "a1/a1.urdf", "franka_panda/panda.urdf"]
+URDF_FILES = ["r2d2.urdf", "racecar/racecar.urdf", "a1/a1.urdf", "franka_panda/panda.urdf", "aliengo/aliengo.urdf",
+              "kuka_iiwa/model.urdf", "cartpole.urdf", "pendulum5.urdf", "quadruped/minitaur.urdf",
+              "quadruped/spirit40.urdf", "table/table.urdf"]
 
 
 def _colliding_body_pairs(m) -> set[tuple[int, int]]:

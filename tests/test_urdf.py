@@ -553,11 +553,12 @@ def test_mesh_path_leaving_the_model_directory(tmp_path):
 
 def test_zero_mass_reads_but_does_not_pass_the_checks(tmp_path):
     path = tmp_path / "light.urdf"
-    path.write_text(_robot(_LINK.format("a").replace('value="1"', 'value="0"'), _LINK.format("b"),
+    # A massless moving link (a massless base is fixed to the world instead, as PyBullet fixes it).
+    path.write_text(_robot(_LINK.format("a"), _LINK.format("b").replace('value="1"', 'value="0"'),
                            _joint("j", "a", "b")))
     m = read_urdf(path)
-    assert m.link("a").inertial.mass == 0.0
-    with pytest.raises(ModelError, match=r"links\[0\]\.inertial\.mass: must be > 0"):
+    assert m.link("b").inertial.mass == 0.0
+    with pytest.raises(ModelError, match=r"links\[1\]\.inertial\.mass: must be > 0"):
         check_model(m)
     out = tmp_path / "out"
     with pytest.raises(ModelError):
@@ -636,3 +637,35 @@ def test_mimic_joints_read_as_linear_couplings_and_come_back(tmp_path):
     xml = write_model(model, tmp_path / "mjcf" / "g.xml")
     m = mujoco.MjModel.from_xml_path(str(xml))
     assert m.neq == 1 and np.allclose(m.eq_data[0][:2], (0.001, 2.0))  # MuJoCo's joint equality: polycoef
+
+
+def test_a_massless_base_is_fixed_to_the_world_as_pybullet_fixes_it(tmp_path, capsys):
+    import pybullet as pb
+    from scan2sim.cli import main
+    from scan2sim.exporters.formats import read_model, write_model
+    src = tmp_path / "arm.urdf"
+    src.write_text("""<?xml version="0.0"?>
+<robot name="arm">
+  <link name="base"><inertial><origin xyz="0 0 0.05"/><mass value="0"/>
+    <inertia ixx="0" iyy="0" izz="0" ixy="0" ixz="0" iyz="0"/></inertial>
+    <visual><geometry><box size="0.1 0.1 0.1"/></geometry></visual></link>
+  <link name="upper"><inertial><mass value="1"/><inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/>
+    </inertial></link>
+  <joint name="shoulder" type="revolute"><parent link="base"/><child link="upper"/><origin xyz="0 0 0.1"/>
+    <axis xyz="0 1 0"/><limit lower="-1" upper="1" effort="5" velocity="2"/></joint>
+</robot>
+""")  # a declared version of "0.0", as many published URDFs have: TinyXML reads it
+    model = read_model(src)
+    assert model.base == "fixed" and model.link("base").inertial.mass == pytest.approx(1e-6)
+    assert main(["validate", str(src)]) == 0
+    assert "1 massless link at the base (base) is fixed to the world" in capsys.readouterr().err
+    out = write_model(model, tmp_path / "out" / "arm.urdf")
+    assert subprocess.run([CHECK_URDF, str(out)], capture_output=True).returncode == 0
+    masses = []
+    for path in (src, out):
+        c = pb.connect(pb.DIRECT)
+        body = pb.loadURDF(str(path), physicsClientId=c)
+        masses.append([pb.getDynamicsInfo(body, i, physicsClientId=c)[0] for i in (-1, 0)])
+        pb.disconnect(c)
+    assert masses[0] == masses[1] == [0.0, 1.0]
+    assert read_model(out).link("base").inertial == model.link("base").inertial
