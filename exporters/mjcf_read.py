@@ -34,7 +34,9 @@ MUSCLE_RANGE = (0.75, 1.05)
 """MuJoCo's default operating range of a muscle, in optimal fibre lengths."""
 ORIENTATIONS = ("quat", "axisangle", "euler", "xyaxes", "zaxis")
 _EXPAND = "expand it (compile and save the model in MuJoCo)"
-REFUSED = {"include": "inline the included file", "composite": _EXPAND, "replicate": _EXPAND, "attach": _EXPAND,
+MAX_INCLUDES = 256
+"""More <include>s than this in one model is refused (an include bomb)."""
+REFUSED = {"composite": _EXPAND, "replicate": _EXPAND, "attach": _EXPAND,
            "flexcomp": "scan2sim has no deformable bodies"}
 UNSUPPORTED_GEOMS = ("plane", "hfield", "ellipsoid", "sdf")
 READ_SECTIONS = ("compiler", "default", "asset", "worldbody", "tendon", "actuator", "custom")
@@ -816,12 +818,48 @@ class _Tree:
                       a.number("vmax", 1.5))
 
 
+def _expand_includes(root, path: Path, model_dir: Path, allow_outside: bool):
+    """`root` with every <include file> replaced by the children of that file's
+    <mujoco>, as MuJoCo's parser does: paths relative to the main file's folder and
+    confined to the model folder, each file at most once."""
+    seen: set[Path] = set()
+    while True:
+        includes = [el for el in root.iter() if isinstance(el.tag, str) and local(el.tag) == "include"]
+        if not includes:
+            return root
+        for el in includes:
+            where = f"include file={el.get('file')!r}"
+            if not el.get("file"):
+                raise ModelError([(where, "has no file; name the file to include")], source=str(path))
+            try:
+                target = resolve_inside(path.parent, el.get("file"), allow_outside, where, model_dir, what="file")
+            except ModelError as e:
+                raise ModelError(e.problems, source=str(path)) from None
+            if target in seen or len(seen) >= MAX_INCLUDES:
+                raise ModelError([(where, "is included a second time (or one include of too many); include "
+                                          "each file once")], source=str(path))
+            seen.add(target)
+            try:
+                sub = parse_xml(target, "MJCF")
+            except ModelError as e:
+                raise ModelError([(where, str(e))], source=str(path)) from None
+            if local(sub.tag) != "mujoco":
+                raise ModelError([(where, f"holds <{local(sub.tag)}>, not <mujoco>; an included file's root is "
+                                          "<mujoco>")], source=str(path))
+            parent, at = el.getparent(), el.getparent().index(el)
+            parent.remove(el)
+            for k, child in enumerate(list(sub)):
+                parent.insert(at + k, child)
+
+
 def read_mjcf(path: str | Path, units: Units | None = None, allow_outside_paths: bool = False,
               model_dir: str | Path | None = None) -> Model:
     """Read an MJCF file into an SI Model. `units` overrides the unit system the
     file records (MJCF has none: a foreign file in mm and g needs MM_G)."""
     path = Path(path)
-    r = _Reader(path, parse_xml(path, "MJCF"), model_dir, allow_outside_paths)
+    root = _expand_includes(parse_xml(path, "MJCF"), path, Path(model_dir) if model_dir else path.parent,
+                            allow_outside_paths)
+    r = _Reader(path, root, model_dir, allow_outside_paths)
     tree = _Tree(r)
     tree.run()
     wraps = []

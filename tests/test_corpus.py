@@ -1,6 +1,7 @@
 """Published model files, read and written back, against their own simulators: MJCF
-suites of gymnasium (tests/corpus/gymnasium, MIT; see its LICENSE) compiled by MuJoCo,
-and URDF files that PyBullet ships (pybullet_data) loaded by PyBullet. The corpus and
+suites of gymnasium and of dm_control (tests/corpus, MIT and Apache-2.0; see their
+LICENSE files) compiled by MuJoCo, and URDF files that PyBullet ships (pybullet_data)
+loaded by PyBullet. The corpus and
 what it does not read yet are listed in docs/model.md."""
 
 from __future__ import annotations
@@ -16,9 +17,11 @@ import pytest
 
 from scan2sim.exporters.formats import read_model, write_model
 
-GYM = Path(__file__).parent / "corpus" / "gymnasium"
-MJCF_FILES = ["ant.xml", "half_cheetah.xml", "humanoid.xml", "humanoidstandup.xml", "inverted_double_pendulum.xml",
-              "inverted_pendulum.xml", "point.xml", "swimmer.xml"]
+CORPUS = Path(__file__).parent / "corpus"
+MJCF_FILES = [f"gymnasium/{n}.xml" for n in ("ant", "half_cheetah", "humanoid", "humanoidstandup",
+                                             "inverted_double_pendulum", "inverted_pendulum", "point", "swimmer")] + [
+    f"dm_control/{n}.xml" for n in ("acrobot", "cartpole", "cheetah", "hopper", "pendulum", "point_mass", "reacher",
+                                    "walker")]
 URDF_FILES = ["r2d2.urdf", "racecar/racecar.urdf", "a1/a1.urdf", "franka_panda/panda.urdf", "aliengo/aliengo.urdf",
               "kuka_iiwa/model.urdf", "cartpole.urdf", "pendulum5.urdf", "quadruped/minitaur.urdf",
               "quadruped/spirit40.urdf", "table/table.urdf"]
@@ -37,10 +40,10 @@ def _colliding_body_pairs(m) -> set[tuple[int, int]]:
 
 @pytest.mark.parametrize("name", MJCF_FILES)
 def test_published_mjcf_compiles_and_moves_as_the_original(tmp_path, name):
-    src = GYM / name
+    src = CORPUS / name
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # nothing the file holds is left out on the way back
-        out = write_model(read_model(src), tmp_path / "out" / name)
+        out = write_model(read_model(src), tmp_path / "out" / Path(name).name)
     a, b = mujoco.MjModel.from_xml_path(str(src)), mujoco.MjModel.from_xml_path(str(out))
     assert b.nbody == a.nbody
     for i in range(a.nbody):  # an unnamed body gets a name; the order is the file's

@@ -462,6 +462,13 @@ def mjcf_cases():
     case("meshdir-escape", edit_xml("fly.xml", "bad.xml", "<compiler", '<compiler meshdir="../../" '), "leaves|mesh")
     case("include-outside", edit_xml("fly.xml", "bad.xml", "<asset>", '<include file="/etc/hostname"/><asset>'),
          "leaves|include")
+    case("include-self", edit_xml("fly.xml", "bad.xml", "<asset>", '<include file="bad.xml"/><asset>'),
+         "second time")
+    case("include-dotdot", edit_xml("fly.xml", "bad.xml", "<asset>", '<include file="../notes.txt"/><asset>'),
+         "leaves")
+    case("include-not-mujoco", steps(text("inc.xml", "<robot/>"),
+                                     edit_xml("fly.xml", "bad.xml", "<asset>", '<include file="inc.xml"/><asset>')),
+         "not <mujoco>")
     case("pos-nan", edit_xml("fly.xml", "bad.xml", 'pos="', 'pos="nan nan nan" x="'), "")
     case("mass-negative", edit_xml("fly.xml", "bad.xml", 'mass="', 'mass="-1" y="'), "")
     case("condim-five", edit_xml("fly.xml", "bad.xml", 'group="3"', 'group="3" condim="5"'), "condim")

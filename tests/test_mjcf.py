@@ -410,7 +410,8 @@ def test_hostile_and_bad_input_is_refused_clearly(tmp_path):
              "body 'a'", "pos='0 0 1,5'", "not a list of numbers")
     _refused(tmp_path, f'<mujoco><worldbody><body name="a">{BODY}<joint name="j" range="-1 nan"/>'
                        "</body></worldbody></mujoco>", "joint 'j'", "non-finite")
-    _refused(tmp_path, '<mujoco><include file="other.xml"/></mujoco>', "<include>", "inline")
+    _refused(tmp_path, '<mujoco><include file="other.xml"/></mujoco>', "other.xml", "does not exist")
+    _refused(tmp_path, '<mujoco><include file="/etc/hostname"/></mujoco>', "include file='/etc/hostname'", "leaves")
     _refused(tmp_path, "<mujoco><worldbody><body name='a'>", "not well-formed")
     _refused(tmp_path, "<robot/>", "not <mujoco>")
     _refused(tmp_path, f'<mujoco><worldbody><body name="a">{BODY}</body><body name="b">{BODY}</body>'
@@ -571,3 +572,28 @@ def test_settotalmass_scales_masses_and_inertias_as_mujoco_does(tmp_path):
         assert lk.inertial.mass == pytest.approx(float(body.mass[0]), rel=1e-12)
         assert np.allclose(np.sort(np.linalg.eigvalsh(lk.inertial.tensor)), np.sort(body.inertia), rtol=1e-9)
     assert m.total_mass() == pytest.approx(14.0, rel=1e-12)
+
+
+def test_include_inserts_the_files_mujoco_way(tmp_path):
+    import mujoco
+    (tmp_path / "parts").mkdir()
+    (tmp_path / "parts" / "legs.xml").write_text(
+        '<mujoco><body name="leg" pos="0.2 0 0"><joint name="hip" axis="0 1 0"/>'
+        '<geom type="capsule" fromto="0 0 0 0 0 -0.3" size="0.03" mass="0.5"/></body></mujoco>')
+    (tmp_path / "parts" / "look.xml").write_text('<mujoco><visual><map force="0.2"/></visual></mujoco>')
+    main = tmp_path / "main.xml"
+    main.write_text('<mujoco><include file="parts/look.xml"/><worldbody><body name="torso"><freejoint/>'
+                    '<geom type="sphere" size="0.1" mass="1"/><include file="parts/legs.xml"/></body></worldbody>'
+                    '</mujoco>')
+    m = read_mjcf(main)
+    compiled = mujoco.MjModel.from_xml_path(str(main))
+    assert [lk.name for lk in m.links] == ["torso", "leg"]
+    assert m.link("leg").inertial.mass == pytest.approx(float(compiled.body("leg").mass[0]))
+    assert [e["tag"] for e in m.meta["kept"]] == ["visual"]
+    main.write_text(main.read_text().replace('<include file="parts/look.xml"/>',
+                                             '<include file="parts/look.xml"/><include file="parts/look.xml"/>'))
+    with pytest.raises(ModelError, match="included a second time"):
+        read_mjcf(main)
+    (tmp_path / "parts" / "look.xml").write_text("<robot/>")
+    with pytest.raises(ModelError, match="holds <robot>, not <mujoco>"):
+        read_mjcf(main)
