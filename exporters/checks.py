@@ -146,7 +146,6 @@ def _tree_problems(model: Model) -> list[Problem]:
     out = []
     names = {lk.name for lk in model.links}
     parent_of: dict[str, str] = {}
-    world_joints = []
     for i, j in enumerate(model.joints):
         if (j.parent in names and j.parent != WORLD and j.child in names and j.child != j.parent
                 and j.child not in parent_of):
@@ -163,10 +162,6 @@ def _tree_problems(model: Model) -> list[Problem]:
             out.append((f"{where}.child", f"link {j.child!r} is the child of two joints "
                                           f"({parent_of[j.child]!r} and {j.name!r}); a kinematic tree allows one"))
         parent_of.setdefault(j.child, j.name)
-        if j.parent == WORLD:
-            world_joints.append(j.name)
-    if len(world_joints) > 1:
-        out.append(("joints", f"{len(world_joints)} joints attach to the world ({', '.join(world_joints)}); at most one may"))
     if out:
         return out
     # Follow parents from each link: a cycle returns to where it started. A link whose
@@ -187,10 +182,8 @@ def _tree_problems(model: Model) -> list[Problem]:
                 return [("joints", "the joints form a cycle: " + " -> ".join(reversed(cycle)))]
             seen[cur] = len(seen)
         settled.update(seen)
-    roots = [lk.name for lk in model.links if parent.get(lk.name, WORLD) == WORLD]
-    if len(roots) != 1:
-        out.append(("links", f"the links form {len(roots)} separate trees (roots: {', '.join(roots)}); "
-                             "connect them with joints so there is exactly one root"))
+    # Several trees are allowed (MuJoCo's several top-level bodies), each free or on its
+    # own joint to the world; a format or engine that holds one says so when it is asked to.
     return out
 
 

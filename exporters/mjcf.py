@@ -240,10 +240,10 @@ class _Writer:
         children: dict[str, list[Joint]] = {}
         for j in m.joints:
             children.setdefault(j.parent, []).append(j)
-        root = m.root
-        parent_joint = m.world_joint
-        stack: list[tuple] = [(world_el, root, None, parent_joint)]
-        depth = {root.name: 1}
+        from_world = {j.child: j for j in m.joints if j.parent == WORLD}
+        roots = m.roots
+        stack: list[tuple] = [(world_el, r, None, from_world.get(r.name)) for r in reversed(roots)]
+        depth = {r.name: 1 for r in roots}
         while stack:
             parent_el, link, parent_pose, joint = stack.pop()
             el = self.body(parent_el, link, parent_pose, joint)

@@ -427,11 +427,11 @@ class _Tree:
         for el in self.r.root.iter("body"):
             pos = _Attrs(self.r, el.attrib, f"body {el.get('name')!r}").floats("pos", 3, (0.0, 0.0, 0.0))
             self.scale = max(self.scale, float(np.linalg.norm(pos)))
-        if len(roots) != 1:
-            self.r.fail("worldbody", f"holds {len(roots)} top-level bodies; scan2sim reads one body tree "
-                                     "(keep the floor and other objects out of the model file)")
-        el, offset, cc = roots[0]
-        self.body(el, offset, None, None, cc)
+        if not roots:
+            self.r.fail("worldbody", "holds no body; a model needs at least one")
+        # Each top-level body is a tree of its own: free, welded or moved by its joints.
+        for el, offset, cc in roots:
+            self.body(el, offset, None, None, cc)
 
     def body(self, el, offset: Pose, parent: str | None, parent_pose: Pose | None, childclass: str | None) -> None:
         name = el.get("name") or self.fresh(f"body{len(self.links) + 1}")

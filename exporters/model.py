@@ -420,8 +420,28 @@ class Model:
         return [d for j in self.joints for d in j.dofs]
 
     @property
+    def roots(self) -> list[Link]:
+        """The root link of each tree, in link order: a link no joint hangs from another
+        link. A model is usually one tree; an MJCF file with several bodies in its
+        <worldbody> (a target, a ball, a cup) is several, each free or hanging from the
+        world by its own joint."""
+        moved = {j.child for j in self.joints if j.parent != WORLD}
+        return [lk for lk in self.links if lk.name not in moved]
+
+    @property
+    def root(self) -> Link:
+        """The root of the first tree: the body (the others are the scene's bodies)."""
+        moved = {j.child for j in self.joints if j.parent != WORLD}
+        root = next((lk for lk in self.links if lk.name not in moved), None)
+        if root is None:
+            raise ModelError(f"model {self.name!r} has no root link; every link hangs from another")
+        return root
+
+    @property
     def world_joint(self) -> Joint | None:
-        return next((j for j in self.joints if j.parent == WORLD), None)
+        """The joint from the world to the body's root (None: a free body)."""
+        root = self.root.name
+        return next((j for j in self.joints if j.parent == WORLD and j.child == root), None)
 
     @property
     def base(self) -> Literal["free", "fixed", "tethered"]:
@@ -430,19 +450,6 @@ class Model:
         if j is None:
             return "free"
         return "fixed" if j.is_fixed else "tethered"
-
-    @property
-    def root(self) -> Link:
-        """The link no joint has as child among the links, or the world joint's child."""
-        j = self.world_joint
-        if j is not None:
-            return self.link(j.child)
-        children = {j.child for j in self.joints}
-        roots = [lk for lk in self.links if lk.name not in children]
-        if len(roots) != 1:
-            raise ModelError(f"model {self.name!r} has {len(roots)} root links "
-                             f"({', '.join(r.name for r in roots) or 'none'}); it needs exactly one")
-        return roots[0]
 
     def parent_joint(self, link_name: str) -> Joint | None:
         return next((j for j in self.joints if j.child == link_name), None)
@@ -456,7 +463,7 @@ class Model:
         children: dict[str, list[str]] = {}
         for j in self.joints:
             children.setdefault(j.parent, []).append(j.child)
-        out, stack = [], [self.root.name]
+        out, stack = [], [lk.name for lk in reversed(self.roots)]
         while stack:
             name = stack.pop()
             out.append(links[name])

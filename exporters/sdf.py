@@ -175,7 +175,7 @@ def sdf_tree(model: Model, units: Units = SI, flavor: str = "standard") -> etree
     root = etree.Element("sdf", version=SDF_VERSION, nsmap={"scan2sim": NAMESPACE})
     model_el = _sub(root, "model", name=model.name)
     _sub(model_el, f"{{{NAMESPACE}}}meta", meta.to_json())
-    if flavor == "pybullet" and model.world_joint is not None:
+    if flavor == "pybullet" and any(j.parent == WORLD for j in model.joints):
         anchor = _sub(model_el, "link", name=WORLD)
         _sub(anchor, "pose", _vec((0.0,) * 6))
     for lk in flat_links:

@@ -202,6 +202,12 @@ def _unique_joint_names(flat_joints: list[FlatJoint]) -> None:
 
 def urdf_tree(model: Model, units: Units = SI) -> etree._ElementTree:
     """The URDF document for a model already expressed in `units` with final mesh paths."""
+    roots = model.roots
+    if len(roots) > 1:
+        free = [r.name for r in roots if model.parent_joint(r.name) is None]
+        if free:
+            raise ModelError(f"URDF holds one tree of links, and this model has {len(roots)} top-level bodies, "
+                             f"{len(free)} of them free ({', '.join(free[:3])}); write it as MJCF or SDF")
     flat_links, flat_joints = expand(model.links, model.joints)
     _unique_joint_names(flat_joints)
     by_child = {j.child: j for j in flat_joints}

@@ -87,6 +87,10 @@ def open_source(path: str | Path, engine: str | None = None, units: str | Units 
         model = _read(given, units, allow_outside_paths)
     except ModelError as e:
         raise ModelError(e.problems, source=f"cannot load model {given}") from None
+    if engine == "pybullet" and model is not None and len(model.roots) > 1:
+        raise UserError(f"{given} holds {len(model.roots)} top-level bodies "
+                        f"({', '.join(r.name for r in model.roots[:4])}); the PyBullet engine runs one body: "
+                        "use --engine mujoco")
     file_units = _file_units(model, units) if fmt != "json" else SI
     if fmt in NATIVE[engine] and not (strip_tether and model is not None and model.world_joint is not None):
         return ModelSource(given, fmt, engine, file_units, model, given)

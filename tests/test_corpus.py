@@ -21,7 +21,10 @@ CORPUS = Path(__file__).parent / "corpus"
 MJCF_FILES = [f"gymnasium/{n}.xml" for n in ("ant", "half_cheetah", "humanoid", "humanoidstandup",
                                              "inverted_double_pendulum", "inverted_pendulum", "point", "swimmer")] + [
     f"dm_control/{n}.xml" for n in ("acrobot", "cartpole", "cheetah", "hopper", "pendulum", "point_mass", "reacher",
-                                    "walker")]
+                                    "walker", "ball_in_cup")] + ["gymnasium/pusher.xml"]
+PYBULLET_MJCF = ["ant.xml", "reacher.xml", "thrower.xml", "humanoid_symmetric_no_ground.xml",
+                 "inverted_double_pendulum.xml", "hello_mjcf.xml"]
+"""pybullet_data's own MJCF files (MuJoCo 1.x era suites), compared as the others."""
 URDF_FILES = ["r2d2.urdf", "racecar/racecar.urdf", "a1/a1.urdf", "franka_panda/panda.urdf", "aliengo/aliengo.urdf",
               "kuka_iiwa/model.urdf", "cartpole.urdf", "pendulum5.urdf", "quadruped/minitaur.urdf",
               "quadruped/spirit40.urdf", "table/table.urdf"]
@@ -38,9 +41,10 @@ def _colliding_body_pairs(m) -> set[tuple[int, int]]:
     return out
 
 
-@pytest.mark.parametrize("name", MJCF_FILES)
+@pytest.mark.parametrize("name", MJCF_FILES + [f"pybullet_data/{n}" for n in PYBULLET_MJCF])
 def test_published_mjcf_compiles_and_moves_as_the_original(tmp_path, name):
-    src = CORPUS / name
+    src = (Path(pybullet_data.getDataPath()) / "mjcf" / Path(name).name if name.startswith("pybullet_data/")
+           else CORPUS / name)
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # nothing the file holds is left out on the way back
         out = write_model(read_model(src), tmp_path / "out" / Path(name).name)
@@ -66,29 +70,53 @@ def test_published_mjcf_compiles_and_moves_as_the_original(tmp_path, name):
 
 
 def _pybullet_links(path: Path) -> dict[str, tuple[float, np.ndarray]]:
+    """Link name -> (mass, zero-pose position) as PyBullet loads the file."""
     c = pb.connect(pb.DIRECT)
     try:
-        body = pb.loadURDF(str(path), physicsClientId=c, flags=pb.URDF_USE_INERTIA_FROM_FILE)
-        base = pb.getBasePositionAndOrientation(body, physicsClientId=c)[0]
-        out = {pb.getBodyInfo(body, physicsClientId=c)[0].decode(): (pb.getDynamicsInfo(body, -1, physicsClientId=c)[0],
-                                                                     np.array(base))}
-        for i in range(pb.getNumJoints(body, physicsClientId=c)):
-            name = pb.getJointInfo(body, i, physicsClientId=c)[12].decode()
-            state = pb.getLinkState(body, i, computeForwardKinematics=True, physicsClientId=c)
-            out[name] = (pb.getDynamicsInfo(body, i, physicsClientId=c)[0], np.array(state[4]))
+        if path.suffix == ".sdf":
+            bodies = pb.loadSDF(str(path), physicsClientId=c)
+        else:
+            bodies = [pb.loadURDF(str(path), physicsClientId=c, flags=pb.URDF_USE_INERTIA_FROM_FILE)]
+        out = {}
+        for body in bodies:
+            base = pb.getBasePositionAndOrientation(body, physicsClientId=c)[0]
+            out[pb.getBodyInfo(body, physicsClientId=c)[0].decode()] = (
+                pb.getDynamicsInfo(body, -1, physicsClientId=c)[0], np.array(base))
+            for i in range(pb.getNumJoints(body, physicsClientId=c)):
+                name = pb.getJointInfo(body, i, physicsClientId=c)[12].decode()
+                state = pb.getLinkState(body, i, computeForwardKinematics=True, physicsClientId=c)
+                out[name] = (pb.getDynamicsInfo(body, i, physicsClientId=c)[0], np.array(state[4]))
         return out
     finally:
         pb.disconnect(c)
+
+
+def _same_bodies(a: dict, b: dict) -> None:
+    """The same bodies with the same masses and zero-pose positions; only massless links
+    (merged frames; the dummy links of DoF chains, which the writers give a millionth of
+    their child's mass) may differ in name or number."""
+    tiny = 2e-6 * max(m for m, _ in a.values())
+    assert {n for n, (m, _) in a.items() if m > tiny} == {n for n, (m, _) in b.items() if m > tiny}
+    assert all(a[n][0] <= tiny for n in set(a) - set(b)) and all(b[n][0] <= tiny for n in set(b) - set(a))
+    extent = max(float(np.abs(p).max()) for _, p in a.values())
+    for link in set(a) & set(b):
+        assert b[link][0] == pytest.approx(a[link][0], rel=1e-9, abs=1e-12), link
+        assert np.abs(b[link][1] - a[link][1]).max() <= 1e-6 * extent, link
 
 
 @pytest.mark.parametrize("name", URDF_FILES)
 def test_published_urdf_loads_in_pybullet_as_the_original(tmp_path, name):
     src = Path(pybullet_data.getDataPath()) / name
     out = write_model(read_model(src), tmp_path / "out" / Path(name).name)
-    a, b = _pybullet_links(src), _pybullet_links(out)
-    # Only massless frames on fixed joints may go: they merge into their parent link.
-    assert set(b) <= set(a) and all(a[n][0] == 0 for n in set(a) - set(b))
-    extent = max(float(np.abs(p).max()) for _, p in a.values())
-    for link, (mass, pos) in b.items():
-        assert mass == pytest.approx(a[link][0], rel=1e-9, abs=1e-12), link
-        assert np.abs(pos - a[link][1]).max() <= 1e-6 * extent, link
+    _same_bodies(_pybullet_links(src), _pybullet_links(out))
+
+
+def test_neuromechfly_sdf_loads_in_pybullet_as_the_original(tmp_path):
+    """The published NeuroMechFly SDF (shared data), in mm and g as PyBullet reads its numbers."""
+    from conftest import NMF_SDF
+    from scan2sim.exporters.units import MM_G
+    if not NMF_SDF.exists():
+        pytest.skip("the shared NeuroMechFly data is not here")
+    model = read_model(NMF_SDF, units=MM_G, allow_outside_paths=True)
+    out = write_model(model, tmp_path / "out" / "nmf.sdf", units=MM_G, flavor="pybullet")
+    _same_bodies(_pybullet_links(NMF_SDF), _pybullet_links(out))

@@ -22,6 +22,7 @@ from scan2sim.exporters.mjcf import read_mjcf, write_mjcf  # noqa: E402
 from scan2sim.exporters.model import (WORLD, Box, Collision, Cylinder, Dof, Inertial, Joint, Link,  # noqa: E402
                                       Material, Mesh, Model, ModelError, Sphere, Visual)
 from scan2sim.exporters.sample import sample_model  # noqa: E402
+from scan2sim.exporters.sdf import read_sdf  # noqa: E402
 from scan2sim.exporters.transforms import IDENTITY, Pose, axis_angle_matrix, quat_to_matrix  # noqa: E402
 from scan2sim.exporters.units import MM_G, SI, Units, to_units  # noqa: E402
 
@@ -414,8 +415,7 @@ def test_hostile_and_bad_input_is_refused_clearly(tmp_path):
     _refused(tmp_path, '<mujoco><include file="/etc/hostname"/></mujoco>', "include file='/etc/hostname'", "leaves")
     _refused(tmp_path, "<mujoco><worldbody><body name='a'>", "not well-formed")
     _refused(tmp_path, "<robot/>", "not <mujoco>")
-    _refused(tmp_path, f'<mujoco><worldbody><body name="a">{BODY}</body><body name="b">{BODY}</body>'
-                       "</worldbody></mujoco>", "2 top-level bodies")
+    _refused(tmp_path, '<mujoco><worldbody><geom type="plane" size="1 1 1"/></worldbody></mujoco>', "holds no body")
     _refused(tmp_path, f'<mujoco><worldbody><body name="a">{BODY}<body name="b">{BODY}'
                        '<joint name="h1" axis="1 0 0"/><joint name="h2" pos="0 0 1" axis="0 1 0"/>'
                        "</body></body></worldbody></mujoco>", "joint 'h2'", "misses the pos of joint 'h1'")
@@ -597,3 +597,41 @@ def test_include_inserts_the_files_mujoco_way(tmp_path):
     (tmp_path / "parts" / "look.xml").write_text("<robot/>")
     with pytest.raises(ModelError, match="holds <robot>, not <mujoco>"):
         read_mjcf(main)
+
+
+def test_several_top_level_bodies_read_as_mujoco_treats_them(tmp_path):
+    """A welded arm, a target moved by two slides from the world and a free ball: each a
+    tree of its own, as MuJoCo compiles them; written back, the same bodies and motion."""
+    import mujoco
+    import warnings
+    from scan2sim.exporters.formats import write_model
+    path = tmp_path / "scene.xml"
+    path.write_text("""<mujoco><option timestep="0.002"/><worldbody>
+  <body name="arm" pos="0 0 0.1"><geom type="capsule" fromto="0 0 0 0.1 0 0" size="0.01" mass="0.2"/>
+    <body name="fore" pos="0.1 0 0"><joint name="elbow" axis="0 0 1"/>
+      <geom type="capsule" fromto="0 0 0 0.1 0 0" size="0.01" mass="0.1"/></body></body>
+  <body name="target" pos="0.1 0.1 0.01"><joint name="tx" type="slide" axis="1 0 0"/>
+    <joint name="ty" type="slide" axis="0 1 0"/><geom type="sphere" size="0.01" mass="0.01"/></body>
+  <body name="ball" pos="0 0 0.5"><freejoint/><geom type="sphere" size="0.02" mass="0.05"/></body>
+</worldbody><actuator><motor joint="elbow"/></actuator></mujoco>""")
+    m = read_mjcf(path)
+    assert [r.name for r in m.roots] == ["arm", "target", "ball"] and m.root.name == "arm" and m.base == "fixed"
+    assert [(j.name, j.parent, j.child) for j in m.joints if j.parent == "world"] == [
+        ("arm_fixed", "world", "arm"), ("ty", "world", "target")]
+    assert [lk.name for lk in m.topological_links()] == ["arm", "fore", "target", "ball"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        out = write_model(m, tmp_path / "out" / "scene.xml")
+    a, b = mujoco.MjModel.from_xml_path(str(path)), mujoco.MjModel.from_xml_path(str(out))
+    assert [b.body(i).name for i in range(b.nbody)] == [a.body(i).name for i in range(a.nbody)]
+    assert (b.nq, b.nv, b.nu) == (a.nq, a.nv, a.nu)
+    da, db = mujoco.MjData(a), mujoco.MjData(b)
+    da.ctrl[:] = db.ctrl[:] = 0.01
+    for _ in range(300):
+        mujoco.mj_step(a, da)
+        mujoco.mj_step(b, db)
+    assert np.abs(da.qpos - db.qpos).max() < 1e-9
+    sdf = write_model(m, tmp_path / "sdf" / "scene.sdf")  # SDF lists links flat: several trees are fine
+    assert [r.name for r in read_sdf(sdf).roots] == ["arm", "target", "ball"]
+    with pytest.raises(ModelError, match="URDF holds one tree of links.*3 top-level bodies, 1 of them free"):
+        write_model(m, tmp_path / "urdf" / "scene.urdf")
