@@ -24,7 +24,8 @@ from . import mjcf_muscles
 from .xmlnum import element as _sub, number as _num, vector as _vec
 from .model import (WORLD, Box, Capsule, Collision, Cylinder, Joint, Link, Material, Mesh, Model, ModelError,
                     Sphere, Visual)
-from .transforms import Pose
+from .kinematics import Kinematics
+from .transforms import Pose, axis_angle_matrix
 from .units import SI, Units, gravity
 from .xmlwrite import write_xml_model
 
@@ -127,6 +128,16 @@ output would make MuJoCo refuse the file."""
 _JOINT_SIZES = {"hinge": (1, 1), "slide": (1, 1), "ball": (4, 3), "free": (7, 6)}
 
 
+def _motion(d, q: float) -> np.ndarray:
+    """The 4x4 motion of DoF `d` by `q` in its joint frame."""
+    m = np.eye(4)
+    if d.type == "hinge":
+        m[:3, :3] = axis_angle_matrix(d.axis, q)
+    else:
+        m[:3, 3] = np.asarray(d.axis, dtype=float) * q
+    return m
+
+
 def _sizes(root) -> dict[str, int]:
     """nq, nv and nu of the written tree, for kept keyframes."""
     nq = nv = 0
@@ -166,6 +177,12 @@ class _Writer:
         self.sites = self.plan.sites
         self.wrap_names: dict[str, str] = {}
         self.body_els: dict[str, etree._Element] = {}
+        # Starting values as MuJoCo refs, where the Model has them and no coupling or
+        # muscle (whose equalities and moving points MuJoCo relates to qpos0) needs q0 = 0.
+        self.refs: dict[str, float] = {}
+        if any(d.default for d in model.dofs) and not model.muscles and not any(d.coupling for d in model.dofs):
+            kin = Kinematics(model)
+            self.refs, self.start = kin.values(), kin.transforms()
 
     def record(self, section: str, key: str, value) -> None:
         self.extras.setdefault(section, {})[key] = value
@@ -207,6 +224,26 @@ class _Writer:
         if len(self.asset) == 0:
             root.remove(self.asset)
         return root
+
+    def placed(self, link: Link) -> Pose:
+        """Where MuJoCo's qpos0 puts the link: its pose at the DoFs' starting values
+        (written as each joint's ref), else the Model's zero pose."""
+        return Pose.from_matrix(self.start[link.name]) if self.refs else link.pose
+
+    def joint_frames(self, j: Joint) -> list[tuple[tuple, np.ndarray]]:
+        """Per DoF, its joint's pos and the rotation of its axis in the body frame at
+        qpos0. MuJoCo applies a body's joints in order, each by (q - ref) in the body
+        frame at qpos0; the Model applies them by q from its zero pose. With refs the
+        frame of DoF k is the joint frame moved back by the later DoFs' refs."""
+        frame = j.pose.matrix
+        out = []
+        later = np.eye(4)
+        for d in reversed(j.dofs):
+            g = frame @ np.linalg.inv(later)
+            out.append((tuple(g[:3, 3]), g[:3, :3]))
+            if self.refs:
+                later = _motion(d, self.refs[d.name]) @ later
+        return list(reversed(out))
 
     def restore_kept(self, root, custom, world) -> None:
         """What a foreign MJCF file held that the Model cannot (kept.py), back in place."""
@@ -255,14 +292,15 @@ class _Writer:
                                      f"{depth[cj.child]} links below the root; XML readers refuse deeper "
                                      f"nesting than this ({MAX_BODY_DEPTH} links: 256 elements in all), so "
                                      "write this model as SDF or URDF, which list links flat")
-            stack.extend((el, links[cj.child], link.pose, cj) for cj in reversed(kids))
+            stack.extend((el, links[cj.child], self.placed(link), cj) for cj in reversed(kids))
 
     def body(self, parent_el, link: Link, parent_pose: Pose | None, joint: Joint | None):
         """`joint` is the link's parent joint (None: the root of a free model)."""
         el = _sub(parent_el, "body", name=link.name)
         self.body_els[link.name] = el
         # The root keeps its pose exactly; the others are relative to their parent body.
-        _place(el, link.pose if parent_pose is None else parent_pose.inverse() @ link.pose)
+        pose = self.placed(link)
+        _place(el, pose if parent_pose is None else parent_pose.inverse() @ pose)
         i = link.inertial
         _sub(el, "inertial", pos=_vec(i.com), mass=_num(i.mass), fullinertia=_vec(i.inertia))
         if joint is None:
@@ -290,11 +328,14 @@ class _Writer:
         r = j.pose.rotation
         if j.pose.quat != (1.0, 0.0, 0.0, 0.0):
             self.record("joint_frames", j.name, list(j.pose.quat))
-        for d in j.dofs:
+        frames = self.joint_frames(j)
+        for d, (pos, rot) in zip(j.dofs, frames):
             el = _sub(body_el, "joint", name=d.name, type=d.type)
-            if any(v != 0.0 for v in j.pose.xyz):
-                el.set("pos", _vec(j.pose.xyz))
-            el.set("axis", _vec(r @ np.asarray(d.axis, dtype=float)))
+            if any(v != 0.0 for v in pos):
+                el.set("pos", _vec(pos))
+            el.set("axis", _vec(rot @ np.asarray(d.axis, dtype=float)))
+            if self.refs and self.refs[d.name] != 0.0:
+                el.set("ref", _num(self.refs[d.name]))
             if d.limited:
                 el.set("limited", "true")
                 el.set("range", _vec(_mujoco_range(d.lower, d.upper)))

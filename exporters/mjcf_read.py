@@ -556,7 +556,8 @@ class _Tree:
                   damping=a.number("damping", 0.0), stiffness=a.number("stiffness", 0.0),
                   spring_reference=a.number("springref", 0.0) * angle, armature=a.number("armature", 0.0),
                   friction=a.number("frictionloss", 0.0))
-        return dof, a.number("ref", 0.0) * angle
+        dof.default = a.number("ref", 0.0) * angle  # MuJoCo starts a joint at its ref (qpos0)
+        return dof, dof.default
 
     def joint(self, child: str, parent: str | None, dofs: list[Dof], frame: Pose) -> Joint:
         parent = parent or WORLD

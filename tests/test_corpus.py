@@ -21,7 +21,7 @@ CORPUS = Path(__file__).parent / "corpus"
 MJCF_FILES = [f"gymnasium/{n}.xml" for n in ("ant", "half_cheetah", "humanoid", "humanoidstandup",
                                              "inverted_double_pendulum", "inverted_pendulum", "point", "swimmer")] + [
     f"dm_control/{n}.xml" for n in ("acrobot", "cartpole", "cheetah", "hopper", "pendulum", "point_mass", "reacher",
-                                    "walker", "ball_in_cup")] + ["gymnasium/pusher.xml"]
+                                    "walker", "ball_in_cup", "finger")] + ["gymnasium/pusher.xml", "gymnasium/reacher.xml"]
 PYBULLET_MJCF = ["ant.xml", "reacher.xml", "thrower.xml", "humanoid_symmetric_no_ground.xml",
                  "inverted_double_pendulum.xml", "hello_mjcf.xml"]
 """pybullet_data's own MJCF files (MuJoCo 1.x era suites), compared as the others."""

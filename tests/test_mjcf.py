@@ -635,3 +635,33 @@ def test_several_top_level_bodies_read_as_mujoco_treats_them(tmp_path):
     assert [r.name for r in read_sdf(sdf).roots] == ["arm", "target", "ball"]
     with pytest.raises(ModelError, match="URDF holds one tree of links.*3 top-level bodies, 1 of them free"):
         write_model(m, tmp_path / "urdf" / "scene.urdf")
+
+
+def test_joint_refs_start_the_model_where_mujoco_starts_it(tmp_path):
+    """MuJoCo starts each joint at its ref (qpos0); the Model keeps it as the DoF's
+    default, and the writer writes it back as ref with the bodies where qpos0 puts them."""
+    import mujoco
+    from scan2sim.exporters.formats import write_model
+    path = tmp_path / "r.xml"
+    path.write_text("""<mujoco><worldbody><body name="base" pos="0 0 0.5">
+  <geom type="box" size="0.05 0.05 0.05" mass="1"/>
+  <body name="arm" pos="0.1 0 0"><joint name="shoulder" axis="0 1 0" ref="30" range="-90 90"/>
+    <joint name="twist" axis="1 0 0" ref="-20"/>
+    <geom type="capsule" fromto="0 0 0 0.2 0 0" size="0.02" mass="0.3"/>
+    <body name="slider" pos="0.2 0 0"><joint name="ext" type="slide" axis="1 0 0" ref="0.05"/>
+      <geom type="sphere" size="0.03" mass="0.1"/></body></body>
+</body></worldbody></mujoco>""")
+    m = read_mjcf(path)
+    assert {d.name: d.default for d in m.dofs} == pytest.approx(
+        {"shoulder": math.radians(30), "twist": math.radians(-20), "ext": 0.05})
+    out = write_model(m, tmp_path / "out" / "r.xml")
+    a, b = mujoco.MjModel.from_xml_path(str(path)), mujoco.MjModel.from_xml_path(str(out))
+    assert np.allclose(a.qpos0, b.qpos0)
+    da, db = mujoco.MjData(a), mujoco.MjData(b)
+    mujoco.mj_forward(a, da)
+    mujoco.mj_forward(b, db)
+    assert np.abs(da.xpos - db.xpos).max() < 1e-12 and np.abs(da.xquat - db.xquat).max() < 1e-12
+    for _ in range(300):
+        mujoco.mj_step(a, da)
+        mujoco.mj_step(b, db)
+    assert np.abs(da.qpos - db.qpos).max() < 1e-9
