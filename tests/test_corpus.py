@@ -1,6 +1,7 @@
 """Published model files, read and written back, against their own simulators: MJCF
 suites of gymnasium and of dm_control (tests/corpus, MIT and Apache-2.0; see their
-LICENSE files) compiled by MuJoCo, and URDF files that PyBullet ships (pybullet_data)
+LICENSE files) and pybullet_data's MJCF files compiled by MuJoCo; URDF files of
+pybullet_data and of example-robot-data (tests/corpus, BSD-2) and NeuroMechFly's SDF
 loaded by PyBullet. The corpus and
 what it does not read yet are listed in docs/model.md."""
 
@@ -72,6 +73,7 @@ def test_published_mjcf_compiles_and_moves_as_the_original(tmp_path, name):
 def _pybullet_links(path: Path) -> dict[str, tuple[float, np.ndarray]]:
     """Link name -> (mass, zero-pose position) as PyBullet loads the file."""
     c = pb.connect(pb.DIRECT)
+    pb.setAdditionalSearchPath(str(CORPUS), physicsClientId=c)  # package://example-robot-data/...
     try:
         if path.suffix == ".sdf":
             bodies = pb.loadSDF(str(path), physicsClientId=c)
@@ -108,6 +110,21 @@ def _same_bodies(a: dict, b: dict) -> None:
 def test_published_urdf_loads_in_pybullet_as_the_original(tmp_path, name):
     src = Path(pybullet_data.getDataPath()) / name
     out = write_model(read_model(src), tmp_path / "out" / Path(name).name)
+    _same_bodies(_pybullet_links(src), _pybullet_links(out))
+
+
+ROBOT_DATA = CORPUS / "example-robot-data"
+ROBOT_DATA_FILES = ["double_pendulum_description/urdf/double_pendulum.urdf",
+                    "double_pendulum_description/urdf/double_pendulum_continuous.urdf",
+                    "double_pendulum_description/urdf/double_pendulum_simple.urdf",
+                    "hector_description/robots/quadrotor_base.urdf"]
+"""example-robot-data 6.0.0 (Gepetto's robots for Pinocchio; BSD-2; package:// meshes)."""
+
+
+@pytest.mark.parametrize("name", ROBOT_DATA_FILES)
+def test_robot_data_urdf_loads_in_pybullet_as_the_original(tmp_path, name):
+    src = ROBOT_DATA / "robots" / name
+    out = write_model(read_model(src, model_dir=ROBOT_DATA), tmp_path / "out" / Path(name).name)
     _same_bodies(_pybullet_links(src), _pybullet_links(out))
 
 
