@@ -19,7 +19,7 @@ from lxml import etree
 from . import kept
 from .checks import principal_moments
 from .meta import Meta, contact_extras, extras_for, joint_groups
-from .mjcf_read import EXTRAS_TEXT, META_TEXT, MUSCLE_RANGE, read_mjcf
+from .mjcf_read import EXTRAS_TEXT, META_TEXT, MUSCLE_RANGE, REFERENCES, read_mjcf
 from . import mjcf_muscles
 from .xmlnum import element as _sub, number as _num, vector as _vec
 from .model import (WORLD, Box, Capsule, Collision, Cylinder, Joint, Link, Material, Mesh, Model, ModelError,
@@ -119,10 +119,7 @@ class _Names:
 MJCF_CONTACT = ("contype", "conaffinity", "torsional", "rolling", "solref", "solimp", "condim", "margin")
 """The contact properties a geom holds; the others travel in the metadata block."""
 _NAME = re.compile(r"""\sname=["']([^"']*)["']""")
-_REFERENCES = ("body", "body1", "body2", "geom", "geom1", "geom2", "joint", "joint1", "joint2", "site", "site1",
-               "site2", "tendon", "tendon1", "tendon2", "actuator", "objname", "refname", "mesh", "material",
-               "texture", "hfield", "target", "jointinparent", "cranksite", "slidersite", "refsite", "sidesite",
-               "camera", "light", "skin")
+_REFERENCES = REFERENCES
 """Attributes that name another element: a kept element whose names are not in the
 output would make MuJoCo refuse the file."""
 _JOINT_SIZES = {"hinge": (1, 1), "slide": (1, 1), "ball": (4, 3), "free": (7, 6)}

@@ -41,6 +41,11 @@ REFUSED = {"composite": _EXPAND, "replicate": _EXPAND, "attach": _EXPAND,
 UNSUPPORTED_GEOMS = ("plane", "hfield", "ellipsoid", "sdf")
 READ_SECTIONS = ("compiler", "default", "asset", "worldbody", "tendon", "actuator", "custom")
 """Top-level elements the reader reads (in part: what it cannot use of them is kept)."""
+REFERENCES = ("body", "body1", "body2", "geom", "geom1", "geom2", "joint", "joint1", "joint2", "site", "site1",
+              "site2", "tendon", "tendon1", "tendon2", "actuator", "objname", "refname", "mesh", "material",
+              "texture", "hfield", "target", "jointinparent", "cranksite", "slidersite", "refsite", "sidesite",
+              "camera", "light", "skin")
+"""Attributes that name another element."""
 FILE_ATTRIBUTES = ("file", "fileright", "fileleft", "fileup", "filedown", "filefront", "fileback")
 HINGE_TOLERANCE = 1e-9
 """Hinges of one body must turn about one point, to this fraction of the model's size."""
@@ -118,6 +123,8 @@ class _Reader:
                 self.fail(f"<{tag}>", f"is not supported; {REFUSED[tag]}")
         if local(root.tag) != "mujoco":
             self.fail("", f"the root element is <{local(root.tag)}>, not <mujoco>; is this an MJCF file?")
+        self.referenced = {v for el in root.iter() if isinstance(el.tag, str)
+                           for k, v in el.attrib.items() if k in REFERENCES}
         self.compiler()
         self.defaults()
         self.custom()
@@ -193,6 +200,7 @@ class _Reader:
         self.inertia_groups = (int(low), int(high))
         self.boundmass, self.boundinertia = a.number("boundmass", 0.0), a.number("boundinertia", 0.0)
         self.settotalmass = a.number("settotalmass", -1.0)
+        self.fusestatic = a.choice("fusestatic", ("true", "false"), "false") == "true"
         if self.boundmass < 0 or self.boundinertia < 0:
             a.fail("boundmass and boundinertia must be >= 0")
         self.autolimits = a.choice("autolimits", ("true", "false"), "true") == "true"
@@ -351,6 +359,21 @@ class _Reader:
                 yield tag, child, offset, childclass
 
 
+def _summed(parts: list[Inertial]) -> Inertial | None:
+    """One body's mass and inertia from parts in its frame (parallel axes)."""
+    if len(parts) <= 1:
+        return parts[0] if parts else None
+    total = sum(i.mass for i in parts)
+    if not total > 0:
+        return parts[0]
+    com = sum(i.mass * np.asarray(i.com) for i in parts) / total
+    tensor = np.zeros((3, 3))
+    for i in parts:
+        d = np.asarray(i.com) - com
+        tensor += i.tensor + i.mass * (np.dot(d, d) * np.eye(3) - np.outer(d, d))
+    return Inertial.from_tensor(total, tuple(com), tensor)
+
+
 def solid_inertia(g) -> tuple[float, tuple[float, float, float]]:
     """Volume of a uniform solid primitive, and its principal moments per unit mass about
     its centre in its own axes (a cylinder's and a capsule's along z)."""
@@ -414,10 +437,28 @@ class _Tree:
         self.groups = {tuple(v): k for k, v in (r.meta.joint_dofs.items() if r.meta else ())}
         self.scale = 1e-300
 
+    def fusable(self, el) -> bool:
+        """compiler fusestatic: MuJoCo fuses a body without joints into its parent (a
+        top-level one into the world) unless something names it."""
+        if not self.r.fusestatic or el.get("name") in self.r.referenced:
+            return False
+        return not any(tag in ("joint", "freejoint") for tag, *_ in self.r.contents(el, IDENTITY, None, ""))
+
+    def world_contents(self, el, offset: Pose, cc: str | None, label: str):
+        """`el`'s contents with the bodies fused into the world opened up: their bodies
+        are top-level, their geoms, lights and cameras the world's (their mass moves
+        nothing)."""
+        for tag, child, off, ccc in self.r.contents(el, offset, cc, label):
+            if tag == "body" and self.fusable(child):
+                a = _Attrs(self.r, child.attrib, f"body {child.get('name')!r}")
+                yield from self.world_contents(child, off @ self.r.pose(a), child.get("childclass") or ccc, label)
+            elif tag != "inertial":
+                yield tag, child, off, ccc
+
     def run(self) -> None:
         roots = []
         for world in self.r.root.findall("worldbody"):
-            for tag, el, offset, cc in self.r.contents(world, IDENTITY, None, "worldbody"):
+            for tag, el, offset, cc in self.world_contents(world, IDENTITY, None, "worldbody"):
                 if tag == "body":
                     roots.append((el, offset, cc))
                 elif tag == "site":
@@ -445,20 +486,16 @@ class _Tree:
             self.r.fail(label, f"childclass {cc!r} is not defined in <default>")
         rel = offset @ self.r.pose(_Attrs(self.r, el.attrib, label))
         parts: dict[str, list] = {"joint": [], "freejoint": [], "inertial": [], "geom": [], "site": [], "body": []}
-        written = self.r.extras.get("muscle_model", {})
-        skip = {"body": set(written.get("moving_bodies", [])), "geom": set(written.get("wrap_geoms", []))}
-        for tag, child, off, ccc in self.r.contents(el, IDENTITY, cc, label):
-            if tag in parts and child.get("name") not in skip.get(tag, ()):
-                parts[tag].append((child, off, ccc))
-            elif tag not in parts:
-                self.r.keep(f"body:{name}", child, ccc, off)
+        fused: list = []
+        self.gather(el, IDENTITY, cc, name, label, parts, fused)
         free, dofs, frame, correction = self.read_joints(name, label, parts, parent)
         pose = (parent_pose @ rel if parent_pose is not None else rel) @ correction
-        geoms = self.read_geoms(name, label, parts["geom"])
+        geoms = self.read_geoms(name, label, [g[:3] for g in parts["geom"]])
         visuals, collisions = self.geoms(geoms)
-        inertial = self.inertial(label, parts["inertial"])
-        if self.r.inertiafromgeom == "true" or (self.r.inertiafromgeom == "auto" and inertial is None):
-            inertial = self.geom_inertial(geoms)
+        inertials = [self.body_inertial(label, parts["inertial"], [g for g, o in zip(geoms, parts["geom"]) if not o[3]])]
+        for f_label, f_inertial, f_geoms in fused:  # each fused body's mass, as MuJoCo adds it to its parent
+            inertials.append(self.body_inertial(f_label, f_inertial, self.read_geoms(name, f_label, f_geoms)))
+        inertial = _summed([i for i in inertials if i is not None])
         self.links.append(Link(name, pose, self.bounded(inertial), visuals, collisions))
         if not free:
             self.joints.append(self.joint(name, parent, dofs, frame))
@@ -469,6 +506,40 @@ class _Tree:
             self.site_els.append((f"body:{name}", site, off, ccc))
         for child, off, ccc in parts["body"]:
             self.body(child, off, name, pose, ccc)
+
+    def gather(self, el, offset: Pose, cc: str | None, name: str, label: str, parts: dict, fused: list,
+               fused_label: str | None = None) -> None:
+        """Sort `el`'s contents into `parts` (each entry: element, offset, class, and for a
+        geom whether it came from a fused body); a fused body's contents join its parent's
+        with its pose as offset, and its own inertial and geoms go to `fused`."""
+        written = self.r.extras.get("muscle_model", {})
+        skip = {"body": set(written.get("moving_bodies", [])), "geom": set(written.get("wrap_geoms", []))}
+        mine_inertial, mine_geoms = [], []
+        for tag, child, off, ccc in self.r.contents(el, offset, cc, label):
+            if tag == "body" and self.fusable(child) and child.get("name") not in skip["body"]:
+                a = _Attrs(self.r, child.attrib, f"body {child.get('name')!r}")
+                self.gather(child, off @ self.r.pose(a), child.get("childclass") or ccc, name, label, parts, fused,
+                            f"body {child.get('name')!r}")
+            elif tag in parts and child.get("name") not in skip.get(tag, ()):
+                if fused_label is not None and tag == "inertial":
+                    mine_inertial.append((child, off, ccc))
+                elif tag == "geom":
+                    parts["geom"].append((child, off, ccc, fused_label is not None))
+                    if fused_label is not None:
+                        mine_geoms.append((child, off, ccc))
+                else:
+                    parts[tag].append((child, off, ccc))
+            elif tag not in parts:
+                self.r.keep(f"body:{name}", child, ccc, off)
+        if fused_label is not None:
+            fused.append((fused_label, mine_inertial, mine_geoms))
+
+    def body_inertial(self, label: str, inertial_els: list, geoms: list) -> Inertial | None:
+        """A body's mass and inertia: its <inertial>, or its geoms' as inertiafromgeom says."""
+        inertial = self.inertial(label, inertial_els)
+        if self.r.inertiafromgeom == "true" or (self.r.inertiafromgeom == "auto" and inertial is None):
+            inertial = self.geom_inertial(geoms)
+        return inertial
 
     def fresh(self, name: str) -> str:
         while name in self.names:

@@ -31,14 +31,23 @@ URDF_FILES = ["r2d2.urdf", "racecar/racecar.urdf", "a1/a1.urdf", "franka_panda/p
               "quadruped/spirit40.urdf", "table/table.urdf"]
 
 
-def _colliding_body_pairs(m) -> set[tuple[int, int]]:
-    """Pairs of bodies with geoms whose masks let them collide (MuJoCo's rule)."""
-    out = set()
+def _colliding_geom_pairs(m) -> set[tuple[tuple[int, int], tuple[int, int]]]:
+    """The pairs of geoms whose masks let them collide (MuJoCo's rule), each geom named
+    by its body and its rank among that body's collision geoms: the writer renames
+    geoms and adds visual copies that collide with nothing."""
+    rank, count = {}, {}
     for i in range(m.ngeom):
-        for j in range(i + 1, m.ngeom):
-            bi, bj = int(m.geom_bodyid[i]), int(m.geom_bodyid[j])
-            if bi != bj and (m.geom_contype[i] & m.geom_conaffinity[j] or m.geom_contype[j] & m.geom_conaffinity[i]):
-                out.add((min(bi, bj), max(bi, bj)))
+        if m.geom_contype[i] or m.geom_conaffinity[i]:
+            b = int(m.geom_bodyid[i])
+            rank[i] = (b, count.get(b, 0))
+            count[b] = count.get(b, 0) + 1
+    ids = sorted(rank)
+    out = set()
+    for k, i in enumerate(ids):
+        for j in ids[k + 1:]:
+            if rank[i][0] != rank[j][0] and (m.geom_contype[i] & m.geom_conaffinity[j]
+                                             or m.geom_contype[j] & m.geom_conaffinity[i]):
+                out.add(tuple(sorted((rank[i], rank[j]))))
     return out
 
 
@@ -62,7 +71,7 @@ def test_published_mjcf_compiles_and_moves_as_the_original(tmp_path, name):
     assert np.allclose(np.sort(b.body_inertia, axis=1), np.sort(a.body_inertia, axis=1), rtol=1e-6,
                        atol=1e-12 * float(a.body_inertia.max()))
     assert b.njnt == a.njnt and np.allclose(b.jnt_range, a.jnt_range)
-    assert _colliding_body_pairs(b) == _colliding_body_pairs(a)
+    assert _colliding_geom_pairs(b) == _colliding_geom_pairs(a)
     assert (b.nq, b.nv, b.nu) == (a.nq, a.nv, a.nu)
     for _ in range(200):
         mujoco.mj_step(a, da)

@@ -665,3 +665,38 @@ def test_joint_refs_start_the_model_where_mujoco_starts_it(tmp_path):
         mujoco.mj_step(a, da)
         mujoco.mj_step(b, db)
     assert np.abs(da.qpos - db.qpos).max() < 1e-9
+
+
+def test_fusestatic_fuses_jointless_bodies_as_mujoco_compiles_them(tmp_path):
+    """A jointless body joins its parent (its own inertial or geoms added, its sites,
+    lights and children moved along), a top-level one the world, and a body that a
+    sensor names stays, as MuJoCo's compiler does with fusestatic."""
+    import mujoco
+    from scan2sim.exporters.formats import write_model
+    path = tmp_path / "f.xml"
+    path.write_text("""<mujoco><compiler fusestatic="true"/><worldbody>
+<body name="top" pos="0 0 0.3"><geom size="0.1" mass="1"/><camera name="c" pos="0 0 1"/>
+  <body name="arm" pos="0.2 0 0"><joint name="j0" axis="0 0 1"/>
+    <geom type="capsule" fromto="0 0 0 0.2 0 0" size="0.02" mass="0.3"/></body></body>
+<body name="a" pos="0 0 1"><freejoint/><geom size="0.1" mass="1"/>
+  <body name="s1" pos="0.2 0 0" euler="0 0 30"><geom size="0.05" mass="0.5" pos="0.01 0 0"/>
+    <inertial pos="0 0.01 0" mass="0.7" diaginertia="0.001 0.002 0.003"/></body>
+  <body name="s2" pos="-0.2 0 0"><geom size="0.05" mass="0.5"/><site name="t" pos="0 0 0.05"/><light name="l"/></body>
+  <body name="s3" pos="0 0.2 0"><geom size="0.05" mass="0.5"/>
+    <body name="m" pos="0 0.1 0"><joint axis="0 0 1"/><geom size="0.05" mass="0.5"/></body></body>
+  <body name="s4" pos="0 -0.2 0"><geom size="0.05" mass="0.5"/></body>
+</body></worldbody>
+<sensor><framepos objtype="site" objname="t"/><framepos objtype="body" objname="s4"/></sensor></mujoco>""")
+    m = read_mjcf(path)
+    compiled = mujoco.MjModel.from_xml_path(str(path))
+    assert [lk.name for lk in m.links] == [compiled.body(i).name for i in range(1, compiled.nbody)]
+    for lk in m.links:
+        body = compiled.body(lk.name)
+        assert lk.inertial.mass == pytest.approx(float(body.mass[0]), rel=1e-12)
+        assert np.allclose(np.sort(np.linalg.eigvalsh(lk.inertial.tensor)), np.sort(body.inertia), rtol=1e-9)
+    # The fused top body's child hangs from the world by its hinge; the free body is a tree of its own.
+    assert [r.name for r in m.roots] == ["arm", "a"] and m.base == "tethered" and m.parent_joint("a") is None
+    out = write_model(m, tmp_path / "out" / "f.xml")
+    again = mujoco.MjModel.from_xml_path(str(out))
+    assert again.nbody == compiled.nbody and again.nsite == compiled.nsite and again.nlight == compiled.nlight
+    assert again.ncam == compiled.ncam and again.nsensor == compiled.nsensor
