@@ -19,7 +19,7 @@ from lxml import etree
 from . import kept
 from .checks import principal_moments
 from .meta import Meta, contact_extras, extras_for, joint_groups
-from .mjcf_read import EXTRAS_TEXT, META_TEXT, MUSCLE_RANGE, REFERENCES, read_mjcf
+from .mjcf_read import EXTRAS_TEXT, META_TEXT, MUSCLE_RANGE, REFERENCES, UNNAMED_KEY, read_mjcf
 from . import mjcf_muscles
 from .xmlnum import element as _sub, number as _num, vector as _vec
 from .model import (WORLD, Box, Capsule, Collision, Cylinder, Joint, Link, Material, Mesh, Model, ModelError,
@@ -294,6 +294,8 @@ class _Writer:
     def body(self, parent_el, link: Link, parent_pose: Pose | None, joint: Joint | None):
         """`joint` is the link's parent joint (None: the root of a free model)."""
         el = _sub(parent_el, "body", name=link.name)
+        if link.name in self.model.meta.get(UNNAMED_KEY, ()):
+            del el.attrib["name"]  # as the file had it
         self.body_els[link.name] = el
         # The root keeps its pose exactly; the others are relative to their parent body.
         pose = self.placed(link)

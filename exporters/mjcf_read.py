@@ -34,6 +34,8 @@ MUSCLE_RANGE = (0.75, 1.05)
 """MuJoCo's default operating range of a muscle, in optimal fibre lengths."""
 ORIENTATIONS = ("quat", "axisangle", "euler", "xyaxes", "zaxis")
 _EXPAND = "expand it (compile and save the model in MuJoCo)"
+UNNAMED_KEY = "unnamed_bodies"
+"""The model meta entry listing the names the reader gave to unnamed MJCF bodies."""
 MAX_INCLUDES = 256
 """More <include>s than this in one model is refused (an include bomb)."""
 REFUSED = {"composite": _EXPAND, "replicate": _EXPAND, "attach": _EXPAND,
@@ -433,6 +435,8 @@ class _Tree:
         self.joints: list[Joint] = []
         self.sites: dict[str, tuple[str, tuple[float, ...]]] = {}
         self.site_els: list[tuple] = []
+        self.unnamed: list[str] = []
+        """Names given to unnamed bodies (written back without a name)."""
         self.names: set[str] = set()
         self.groups = {tuple(v): k for k, v in (r.meta.joint_dofs.items() if r.meta else ())}
         self.scale = 1e-300
@@ -475,7 +479,10 @@ class _Tree:
             self.body(el, offset, None, None, cc)
 
     def body(self, el, offset: Pose, parent: str | None, parent_pose: Pose | None, childclass: str | None) -> None:
-        name = el.get("name") or self.fresh(f"body{len(self.links) + 1}")
+        name = el.get("name")
+        if not name:
+            name = self.fresh(f"body{len(self.links) + 1}")
+            self.unnamed.append(name)
         label = f"body {name!r}"
         if name == WORLD or name in self.names:
             self.r.fail(label, "this name is reserved for the world" if name == WORLD
@@ -973,5 +980,8 @@ def read_mjcf(path: str | Path, units: Units | None = None, allow_outside_paths:
         if el.get("name") in wanted:
             r.keep("asset", el)
     kept.record(meta, meta.get(kept.KEY), "mjcf", r.kept, file_units.name, r.source)
+    meta.pop(UNNAMED_KEY, None)
+    if tree.unnamed:
+        meta[UNNAMED_KEY] = tree.unnamed
     name = r.root.get("model") or (r.meta.model_name if r.meta else None) or path.stem
     return from_units(Model(name, tree.links, tree.joints, muscles, meta, wraps), file_units)

@@ -12,6 +12,7 @@ from pathlib import Path
 from scan2sim.errors import UserError
 from scan2sim.exporters import kept
 from scan2sim.exporters.formats import format_of, read_model, write_model
+from scan2sim.exporters.mjcf_read import UNNAMED_KEY
 from scan2sim.exporters.model import Model, ModelError
 from scan2sim.exporters.units import MM_G, SI, Units, units_named
 
@@ -100,10 +101,11 @@ def open_source(path: str | Path, engine: str | None = None, units: str | Units 
     if strip_tether and model.world_joint is not None:
         model = copy.deepcopy(model)
         model.joints = [j for j in model.joints if j.parent != "world"]
-    if kept.KEY in model.meta:
-        # A foreign file's floor, keyframes or sensors would clash with the scene the engine builds.
+    if kept.KEY in model.meta or UNNAMED_KEY in model.meta:
+        # A foreign file's floor, keyframes or sensors would clash with the scene the engine
+        # builds, and the engine finds every body by its name.
         model = copy.copy(model)
-        model.meta = {k: v for k, v in model.meta.items() if k != kept.KEY}
+        model.meta = {k: v for k, v in model.meta.items() if k not in (kept.KEY, UNNAMED_KEY)}
     out_fmt = NATIVE[engine][0]
     out_units = MM_G if model.extent() < SMALL_BODY else SI
     tmp = tempfile.TemporaryDirectory(prefix="scan2sim-sim-")

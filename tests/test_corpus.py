@@ -59,9 +59,7 @@ def test_published_mjcf_compiles_and_moves_as_the_original(tmp_path, name):
         warnings.simplefilter("error")  # nothing the file holds is left out on the way back
         out = write_model(read_model(src), tmp_path / "out" / Path(name).name)
     a, b = mujoco.MjModel.from_xml_path(str(src)), mujoco.MjModel.from_xml_path(str(out))
-    assert b.nbody == a.nbody
-    for i in range(a.nbody):  # an unnamed body gets a name; the order is the file's
-        assert not a.body(i).name or a.body(i).name == b.body(i).name
+    assert [b.body(i).name for i in range(b.nbody)] == [a.body(i).name for i in range(a.nbody)]
     da, db = mujoco.MjData(a), mujoco.MjData(b)
     mujoco.mj_forward(a, da)
     mujoco.mj_forward(b, db)
