@@ -55,12 +55,18 @@ def entry(fmt: str, parent: str, el, units: str) -> dict:
 def entries(previous, fmt: str, fresh: list[dict]) -> list[dict]:
     """The kept list of a model read from a `fmt` file: what that file holds (`fresh`)
     and, from its metadata block (`previous`), what other formats kept."""
-    if previous is None:
-        previous = []
-    if not isinstance(previous, list) or not all(isinstance(e, dict) and isinstance(e.get("xml"), str)
-                                                 and isinstance(e.get("format"), str) for e in previous):
+    return [e for e in checked(previous) if e["format"] != fmt] + fresh
+
+
+def checked(kept) -> list[dict]:
+    """`kept` (None: empty) if it is a list of entries; else one sentence."""
+    if kept is None:
+        return []
+    if not isinstance(kept, list) or not all(
+            isinstance(e, dict) and all(isinstance(e.get(k), str) for k in ("xml", "format", "parent"))
+            and isinstance(e.get("units", ""), str) for e in kept):
         raise ModelError("the scan2sim metadata block's list of kept elements is damaged; re-export the model")
-    return [e for e in previous if e["format"] != fmt] + fresh
+    return kept
 
 
 def record(info: dict, previous, fmt: str, unread, units: str, source: str) -> None:
@@ -86,6 +92,7 @@ def tag_of(e: dict) -> str:
 
 def summary(kept: list[dict] | None) -> str | None:
     """One clause listing what is kept, by format and tag, or None when nothing is."""
+    kept = checked(kept)
     if not kept:
         return None
     by_format: dict[str, Counter] = {}
@@ -106,7 +113,7 @@ def restore(kept: list[dict] | None, fmt: str, units: str, place: Callable[[str]
     out, with a reason in the returned list, when its parent is not in the output, its
     numbers are in other units, or `fits(element)` says why it would not load."""
     left_out = []
-    for e in kept or ():
+    for e in checked(kept):
         if e["format"] != fmt:
             continue
         what = f"<{tag_of(e)}>" + (f" in {e['parent']}" if e["parent"] else "")

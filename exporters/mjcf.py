@@ -244,7 +244,7 @@ class _Writer:
 
     def restore_kept(self, root, custom, world) -> None:
         """What a foreign MJCF file held that the Model cannot (kept.py), back in place."""
-        entries = [e for e in self.model.meta.get(kept.KEY, ()) if e["format"] == "mjcf"]
+        entries = [e for e in kept.checked(self.model.meta.get(kept.KEY)) if e["format"] == "mjcf"]
         if not entries:
             return
         sections = {"": root, "custom": custom, "asset": self.asset, "worldbody": world}

@@ -256,3 +256,12 @@ def test_kept_elements_take_only_their_own_kind_of_default_and_their_materials(t
     a, b = mujoco.MjModel.from_xml_path(str(tmp_path / "t.xml")), mujoco.MjModel.from_xml_path(str(out))
     assert b.tendon_stiffness[0] == a.tendon_stiffness[0] == 3 and np.allclose(b.actuator_ctrlrange, a.actuator_ctrlrange)
     assert np.allclose(b.mat_rgba[b.material("MatPlane").id], (0.2, 0.3, 0.4, 1))
+
+
+def test_a_damaged_kept_list_in_model_json_is_one_sentence_when_written(tmp_path):
+    (tmp_path / "k.xml").write_text(MJCF)
+    model = read_model(tmp_path / "k.xml")
+    model.meta[kept.KEY] = [{"format": "mjcf", "xml": "<sensor/>"}]  # no parent: as a hand-edited model.json
+    with pytest.raises(ModelError, match="list of kept elements is damaged"):
+        write_model(model, tmp_path / "out" / "k.xml")
+    assert not (tmp_path / "out" / "k.xml").exists()
