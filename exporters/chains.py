@@ -304,14 +304,16 @@ NOMINAL_MASS_SHARE = 1e-6
 """A welded massless link's nominal mass, as a share of the model's other mass."""
 
 
-def weld_massless_base(flat_links: list[FlatLink], flat_joints: list[FlatJoint]) -> list[str]:
+def weld_massless_base(flat_links: list[FlatLink], flat_joints: list[FlatJoint], stated: bool = False) -> list[str]:
     """PyBullet's rule for a massless base: it is fixed to the world. A massless root
     link (what merging left) gets a fixed joint to the world, and it and any massless
     link already welded to the world get a nominal mass (NOMINAL_MASS_SHARE of the
     rest, a tiny round inertia): a welded body's mass moves nothing, and a Model link
-    has one. Changes the lists in place; the names of the links given a mass."""
+    has one. `stated`: only links whose file gives them a mass of 0 (PyBullet gives a
+    link with no inertial at all a mass of 1). Changes the lists in place; the names of
+    the links given a mass."""
     def massless(lk: FlatLink) -> bool:  # a negative or unreadable mass stays the checks' to refuse
-        return lk.inertial is None or lk.inertial.mass == 0
+        return (lk.inertial is None and not stated) or (lk.inertial is not None and lk.inertial.mass == 0)
 
     by_child = {j.child: j for j in flat_joints}
     welded = [lk for lk in flat_links if massless(lk) and (

@@ -561,13 +561,16 @@ def read_urdf(path: str | Path, units: Units | None = None, allow_outside_paths:
         to_link = joint_pose.get(name, Pose())
         flat_links.append(reader.read_link(link_els[name], name, to_link, frames[name] @ to_link.inverse()))
     merged = {}
+    # A base the file says weighs nothing is fixed where it is, as PyBullet fixes it, before
+    # frames merge; what merging leaves massless at the base is fixed after.
+    nominal = weld_massless_base(flat_links, flat_joints, stated=True)
     if meta:
         _apply_extras(flat_joints, meta, reader)
-        nominal = weld_massless_base(flat_links, flat_joints)
+        nominal += weld_massless_base(flat_links, flat_joints)
         mark_dummies(flat_links, flat_joints, set(meta.dummy_links))
     else:
         merged = merge_massless_fixed(flat_links, flat_joints)
-        nominal = weld_massless_base(flat_links, flat_joints)
+        nominal += weld_massless_base(flat_links, flat_joints)
         mark_dummies(flat_links, flat_joints, None)
     links, joints = fold(flat_links, flat_joints, meta.joint_dofs if meta else None, source=reader.source)
     if meta:
