@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import yaml
-from tqdm import tqdm
+from scan2sim.progress import tqdm
 
 from scan2sim.errors import UserError
 from scan2sim.outputs import MARKER, check_output, writer_lock, written_by_scan2sim

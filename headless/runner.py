@@ -8,7 +8,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
+from scan2sim.progress import tqdm
 
 from scan2sim.errors import UserError
 from scan2sim.outputs import check_output, output_file

@@ -12,7 +12,7 @@ import json
 from pathlib import Path
 
 import h5py
-from tqdm import tqdm
+from scan2sim.progress import tqdm
 
 from scan2sim.errors import UserError
 from scan2sim.inputs import confine, read_yaml

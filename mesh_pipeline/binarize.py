@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import ndimage
-from tqdm import tqdm
+from scan2sim.progress import tqdm
 
 from scan2sim.errors import UserError
 

@@ -16,7 +16,7 @@ import sys
 
 import numpy as np
 import trimesh
-from tqdm import tqdm
+from scan2sim.progress import tqdm
 
 from scan2sim.errors import UserError
 from scan2sim.processes import worker_pool

@@ -100,7 +100,7 @@ def _close_progress() -> None:
     """Close progress bars an error left open, so that the message below them starts a
     line of its own and no bar redraws after it."""
     try:
-        from tqdm import tqdm
+        from scan2sim.progress import tqdm
     except ImportError:
         return
     for bar in list(getattr(tqdm, "_instances", ())):

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import trimesh
-from tqdm import tqdm
+from scan2sim.progress import tqdm
 
 from scan2sim.errors import UserError
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import bpy
-from tqdm import tqdm
+from scan2sim.progress import tqdm
 
 from scan2sim.blender_addon.replay import animation as replay, overlays
 
