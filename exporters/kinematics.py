@@ -16,6 +16,17 @@ from .model import WORLD, Dof, Model
 from .transforms import axis_angle_matrix
 
 
+def dof_motion(kind: str, axis, q: float) -> np.ndarray:
+    """A DoF's rigid motion by `q` in its joint frame: a rotation about `axis` through the
+    origin (hinge) or a translation along it (slide), 4x4."""
+    m = np.eye(4)
+    if kind == "hinge":
+        m[:3, :3] = axis_angle_matrix(axis, q)
+    else:
+        m[:3, 3] = np.asarray(axis, dtype=float) * q
+    return m
+
+
 @dataclass
 class _Step:
     link: str
@@ -66,13 +77,7 @@ class Kinematics:
             m = out[s.parent] @ s.offset
             for d in s.dofs:
                 q = v[d.name]
-                if q == 0.0:
-                    continue
-                step = np.eye(4)
-                if d.type == "hinge":
-                    step[:3, :3] = axis_angle_matrix(d.axis, q)
-                else:
-                    step[:3, 3] = np.asarray(d.axis, dtype=float) * q
-                m = m @ step
+                if q != 0.0:
+                    m = m @ dof_motion(d.type, d.axis, q)
             out[s.link] = m @ s.joint_to_child
         return out

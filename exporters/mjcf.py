@@ -24,8 +24,8 @@ from . import mjcf_muscles
 from .xmlnum import element as _sub, number as _num, vector as _vec
 from .model import (WORLD, Box, Capsule, Collision, Cylinder, Joint, Link, Material, Mesh, Model, ModelError,
                     Sphere, Visual)
-from .kinematics import Kinematics
-from .transforms import Pose, axis_angle_matrix
+from .kinematics import Kinematics, dof_motion
+from .transforms import Pose
 from .units import SI, Units, gravity
 from .xmlwrite import write_xml_model
 
@@ -119,20 +119,7 @@ class _Names:
 MJCF_CONTACT = ("contype", "conaffinity", "torsional", "rolling", "solref", "solimp", "condim", "margin")
 """The contact properties a geom holds; the others travel in the metadata block."""
 _NAME = re.compile(r"""\sname=["']([^"']*)["']""")
-_REFERENCES = REFERENCES
-"""Attributes that name another element: a kept element whose names are not in the
-output would make MuJoCo refuse the file."""
 _JOINT_SIZES = {"hinge": (1, 1), "slide": (1, 1), "ball": (4, 3), "free": (7, 6)}
-
-
-def _motion(d, q: float) -> np.ndarray:
-    """The 4x4 motion of DoF `d` by `q` in its joint frame."""
-    m = np.eye(4)
-    if d.type == "hinge":
-        m[:3, :3] = axis_angle_matrix(d.axis, q)
-    else:
-        m[:3, 3] = np.asarray(d.axis, dtype=float) * q
-    return m
 
 
 def _sizes(root) -> dict[str, int]:
@@ -148,7 +135,7 @@ def _sizes(root) -> dict[str, int]:
 
 def _unresolved(el, names: set[str], sizes: dict[str, int]) -> str | None:
     for e in el.iter():
-        for key in _REFERENCES:
+        for key in REFERENCES:  # a name the output lacks would make MuJoCo refuse the file
             if e.get(key) is not None and e.get(key) not in names:
                 return f"it names {key} {e.get(key)!r}, which the output does not hold"
     for key in el.iter("key"):
@@ -239,7 +226,7 @@ class _Writer:
             g = frame @ np.linalg.inv(later)
             out.append((tuple(g[:3, 3]), g[:3, :3]))
             if self.refs:
-                later = _motion(d, self.refs[d.name]) @ later
+                later = dof_motion(d.type, d.axis, self.refs[d.name]) @ later
         return list(reversed(out))
 
     def restore_kept(self, root, custom, world) -> None:
@@ -324,7 +311,6 @@ class _Writer:
                 self.record("fixed_joints", j.child, {"name": j.name, "xyz": list(j.pose.xyz),
                                                       "quat": list(j.pose.quat)})
             return
-        r = j.pose.rotation
         if j.pose.quat != (1.0, 0.0, 0.0, 0.0):
             self.record("joint_frames", j.name, list(j.pose.quat))
         frames = self.joint_frames(j)

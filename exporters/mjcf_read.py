@@ -19,6 +19,7 @@ from lxml import etree
 
 from . import kept
 from .files import resolve_mesh_uri
+from .kinematics import dof_motion
 from .meta import Meta, apply_contact_extras
 from .model import (WORLD, Box, Capsule, Collision, Contact, Cylinder, Dof, Inertial, Joint, Link, Material, Mesh, Model,
                     ModelError, Muscle, MusclePoint, Sphere, Visual, resolve_inside)
@@ -416,16 +417,6 @@ def _translation(p) -> np.ndarray:
     return m
 
 
-def _motion(kind: str, axis, amount: float) -> np.ndarray:
-    """A DoF's rigid motion about the origin: rotation (hinge) or translation (slide)."""
-    m = np.eye(4)
-    if kind == "hinge":
-        m[:3, :3] = axis_angle_matrix(axis, amount)
-    else:
-        m[:3, 3] = np.asarray(axis) * amount
-    return m
-
-
 class _Tree:
     """Walks the body tree and builds the Model, in the file's units."""
 
@@ -499,9 +490,9 @@ class _Tree:
         pose = (parent_pose @ rel if parent_pose is not None else rel) @ correction
         geoms = self.read_geoms(name, label, [g[:3] for g in parts["geom"]])
         visuals, collisions = self.geoms(geoms)
-        inertials = [self.body_inertial(label, parts["inertial"], [g for g, o in zip(geoms, parts["geom"]) if not o[3]])]
-        for f_label, f_inertial, f_geoms in fused:  # each fused body's mass, as MuJoCo adds it to its parent
-            inertials.append(self.body_inertial(f_label, f_inertial, self.read_geoms(name, f_label, f_geoms)))
+        # This body's mass, and each fused body's, as MuJoCo adds them: each from its own geoms.
+        inertials = [self.body_inertial(b_label, b_inertial, [g for g, o in zip(geoms, parts["geom"]) if o[3] == b_label])
+                     for b_label, b_inertial in [(None, parts["inertial"]), *fused]]
         inertial = _summed([i for i in inertials if i is not None])
         self.links.append(Link(name, pose, self.bounded(inertial), visuals, collisions))
         if not free:
@@ -517,11 +508,12 @@ class _Tree:
     def gather(self, el, offset: Pose, cc: str | None, name: str, label: str, parts: dict, fused: list,
                fused_label: str | None = None) -> None:
         """Sort `el`'s contents into `parts` (each entry: element, offset, class, and for a
-        geom whether it came from a fused body); a fused body's contents join its parent's
-        with its pose as offset, and its own inertial and geoms go to `fused`."""
+        geom the label of the fused body it came from, None for the body's own); a fused
+        body's contents join its parent's with its pose as offset, and (label, its own
+        inertial) goes to `fused`."""
         written = self.r.extras.get("muscle_model", {})
         skip = {"body": set(written.get("moving_bodies", [])), "geom": set(written.get("wrap_geoms", []))}
-        mine_inertial, mine_geoms = [], []
+        mine_inertial = []
         for tag, child, off, ccc in self.r.contents(el, offset, cc, label):
             if tag == "body" and self.fusable(child) and child.get("name") not in skip["body"]:
                 a = _Attrs(self.r, child.attrib, f"body {child.get('name')!r}")
@@ -531,15 +523,13 @@ class _Tree:
                 if fused_label is not None and tag == "inertial":
                     mine_inertial.append((child, off, ccc))
                 elif tag == "geom":
-                    parts["geom"].append((child, off, ccc, fused_label is not None))
-                    if fused_label is not None:
-                        mine_geoms.append((child, off, ccc))
+                    parts["geom"].append((child, off, ccc, fused_label))
                 else:
                     parts[tag].append((child, off, ccc))
             elif tag not in parts:
                 self.r.keep(f"body:{name}", child, ccc, off)
         if fused_label is not None:
-            fused.append((fused_label, mine_inertial, mine_geoms))
+            fused.append((fused_label, mine_inertial))
 
     def body_inertial(self, label: str, inertial_els: list, geoms: list) -> Inertial | None:
         """A body's mass and inertia: its <inertial>, or its geoms' as inertiafromgeom says."""
@@ -593,7 +583,7 @@ class _Tree:
                        "centre; set ref='0' on the slide")
             dof, ref = self.dof(jname, kind, moved, a)
             dofs.append(dof)
-            g = g @ _motion(kind, axis, -ref)
+            g = g @ dof_motion(kind, axis, -ref)
         frame, correction = Pose(tuple(p)), IDENTITY
         if not np.array_equal(g, np.eye(4)):
             # MuJoCo places bodies at qpos0 = ref; undo the refs to get the Model's zero pose.

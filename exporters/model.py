@@ -130,10 +130,11 @@ CONTACT_FIELDS = ("contype", "conaffinity", "torsional", "rolling", "restitution
 
 def shared_contact(collisions, fields: tuple[str, ...] = CONTACT_FIELDS) -> dict[str, object]:
     """The `fields` set (not None) and equal on every one of `collisions`: what a
-    format or engine that holds contact per link can take."""
+    format or engine that holds contact per link can take. "friction" is the sliding
+    coefficient (`Collision.friction`)."""
     out = {}
     for f in fields:
-        values = {getattr(c.contact, f) for c in collisions}
+        values = {c.friction if f == "friction" else getattr(c.contact, f) for c in collisions}
         if len(values) == 1 and None not in values:
             out[f] = values.pop()
     return out

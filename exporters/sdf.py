@@ -124,9 +124,10 @@ def _surface(ce, c: Collision) -> None:
             if k.rolling is not None:
                 _sub(bullet, "rolling_friction", _num(k.rolling))
     soft = [(tag, v) for tag, v in (("kp", k.stiffness), ("kd", k.damping)) if v is not None]
-    if "contype" in sdf_contact(k) and k.contype != 1 or soft:
+    bitmask = "contype" in sdf_contact(k) and k.contype != 1
+    if bitmask or soft:
         contact = _sub(surface, "contact")
-        if "contype" in sdf_contact(k) and k.contype != 1:
+        if bitmask:
             _sub(contact, "collide_bitmask", str(k.contype))
         for engine in ("ode", "bullet") if soft else ():
             e = _sub(contact, engine)

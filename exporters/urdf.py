@@ -127,17 +127,14 @@ def _write_link(robot, lk: FlatLink, offset: Pose, massless: bool = False) -> No
         _geometry(ce, c.geometry)
         if c.friction is not None:
             _sub(ce, FRICTION, value=_num(c.friction))
-    frictions = {c.friction for c in lk.collisions}
-    contact = None
-    if len(frictions) == 1 and None not in frictions:
-        # PyBullet's own URDF extension: friction is per link there.
+    # PyBullet's own URDF extension: contact is per link there.
+    shared = shared_contact(lk.collisions, ("friction",))
+    held = [("lateral_friction", shared["friction"])] if shared else []
+    held += [(LINK_CONTACT[f], getattr(lk.collisions[0].contact, f)) for f in link_contact(lk)]
+    if held:
         contact = _sub(el, "contact")
-        _sub(contact, "lateral_friction", value=_num(frictions.pop()))
-    for field, tag in LINK_CONTACT.items():
-        if field in link_contact(lk):
-            if contact is None:
-                contact = _sub(el, "contact")
-            _sub(contact, tag, value=_num(getattr(lk.collisions[0].contact, field)))
+        for tag, value in held:
+            _sub(contact, tag, value=_num(value))
 
 
 LINK_CONTACT = {"rolling": "rolling_friction", "torsional": "spinning_friction", "restitution": "restitution",
@@ -566,12 +563,10 @@ def read_urdf(path: str | Path, units: Units | None = None, allow_outside_paths:
     nominal = weld_massless_base(flat_links, flat_joints, stated=True)
     if meta:
         _apply_extras(flat_joints, meta, reader)
-        nominal += weld_massless_base(flat_links, flat_joints)
-        mark_dummies(flat_links, flat_joints, set(meta.dummy_links))
     else:
         merged = merge_massless_fixed(flat_links, flat_joints)
-        nominal += weld_massless_base(flat_links, flat_joints)
-        mark_dummies(flat_links, flat_joints, None)
+    nominal += weld_massless_base(flat_links, flat_joints)
+    mark_dummies(flat_links, flat_joints, set(meta.dummy_links) if meta else None)
     links, joints = fold(flat_links, flat_joints, meta.joint_dofs if meta else None, source=reader.source)
     if meta:
         apply_contact_extras(links, meta.contacts, reader.source)

@@ -149,13 +149,12 @@ class PyBulletEngine(Engine):
             i = self._link_index.get(lk.name)
             if i is None or not lk.collisions:
                 continue
-            shared = shared_contact(lk.collisions, ("torsional", "rolling", "restitution", "stiffness", "damping"))
-            frictions = {c.friction for c in lk.collisions}
+            shared = shared_contact(lk.collisions, ("friction", "torsional", "rolling", "restitution", "stiffness",
+                                                    "damping"))
             args = {}
-            if len(frictions) == 1 and None not in frictions:  # PyBullet's SDF loader leaves it at 0.5
-                args["lateralFriction"] = float(frictions.pop())
-            for field, key, scale in (("torsional", "spinningFriction", u.length), ("rolling", "rollingFriction", u.length),
-                                      ("restitution", "restitution", 1.0)):
+            # (PyBullet's SDF loader leaves the sliding friction at 0.5 whatever the file says.)
+            for field, key, scale in (("friction", "lateralFriction", 1.0), ("torsional", "spinningFriction", u.length),
+                                      ("rolling", "rollingFriction", u.length), ("restitution", "restitution", 1.0)):
                 if field in shared:
                     args[key] = float(shared[field]) * scale
             if "stiffness" in shared and "damping" in shared:  # PyBullet takes the two together
