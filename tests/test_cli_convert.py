@@ -162,3 +162,28 @@ def test_neuromechfly_read_in_the_wrong_units_gets_one_warning():
     assert r.returncode == 0 and r.stderr.count("warning:") == 1 and "--input-units mm-g" in r.stderr, r.stderr
     r = scan2sim("validate", sdf, "--model-dir", sdf.parents[1], "--input-units", "mm-g")
     assert r.returncode == 0 and "warning" not in r.stderr, r.stderr
+
+
+def test_readme_neuromechfly_convert_works_as_written(tmp_path):
+    """The README's NeuroMechFly convert and validate lines, run word for word from a
+    folder beside ../shared as a clone sits."""
+    import shlex
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1]
+    shared = root.parent / "shared"
+    if not (root / NMF_SDF).is_file():
+        pytest.skip("needs ../shared/data/neuromechfly")
+    text = (root / "README.md").read_text().replace("\\\n", " ")
+    lines = [ln.split("#")[0].strip() for ln in text.splitlines()]
+    start = next(k for k, ln in enumerate(lines) if ln.startswith("scan2sim convert ../shared/data/neuromechfly"))
+    commands = [lines[start], lines[start + 1]]
+    assert commands[1] == "scan2sim validate out/nmf.xml", commands
+    (tmp_path / "shared").symlink_to(shared)
+    work = tmp_path / "clone"
+    work.mkdir()
+    for command in commands:
+        words = shlex.split(command)
+        assert words[0] == "scan2sim"
+        r = scan2sim(*words[1:], cwd=work)
+        assert r.returncode == 0 and "warning" not in r.stderr, command + "\n" + r.stderr
+    assert (work / "out" / "nmf.xml").is_file()

@@ -63,11 +63,7 @@ def opensim_tug(times):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("engine", [
-    pytest.param("mujoco", marks=pytest.mark.xfail(strict=True, reason=(
-        "since MuJoCo's PD became capped actuators under the implicit integrator (issue 11), the muscle-driven "
-        "block lags OpenSim's by up to 2.4 cm of its 4.2 cm travel; PyBullet still follows it"))),
-    "pybullet"])
+@pytest.mark.parametrize("engine", ["mujoco", "pybullet"])
 def test_tug_of_war_follows_opensim(engine, tmp_path):
     pytest.importorskip("opensim")
     model = read_osim(osim_path("TugOfWar"))

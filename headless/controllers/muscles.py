@@ -75,7 +75,7 @@ class HillMuscles(Controller):
                             "scan2sim, or an .osim converted with scan2sim convert)")
         for m in model.muscles:
             hill._law(m)
-        _silence_engine_muscles(engine)
+        engine.mute_model_muscles()
         self.model, self.paths = model, MusclePaths(model)
         self.muscles = model.muscles
         self.excitation = Excitations(self.source, [m.name for m in self.muscles])
@@ -157,18 +157,3 @@ class HillMuscles(Controller):
                 "muscles": [m.name for m in self.muscles], "muscle_kinds": [m.kind for m in self.muscles],
                 "max_isometric_force": [m.max_isometric_force for m in self.muscles]}
 
-
-def _silence_engine_muscles(engine) -> None:
-    """MuJoCo's own <muscle> actuators (MJCF written by scan2sim has them) would add their
-    passive force to the Hill forces: give them no gain and no bias before the scene is
-    compiled."""
-    spec = getattr(engine, "spec", None)
-    if spec is None:
-        return
-    import mujoco
-
-    for a in spec.actuators:
-        if a.gaintype == mujoco.mjtGain.mjGAIN_MUSCLE:
-            a.gaintype, a.biastype = mujoco.mjtGain.mjGAIN_FIXED, mujoco.mjtBias.mjBIAS_NONE
-            a.gainprm[:] = 0.0
-            a.biasprm[:] = 0.0

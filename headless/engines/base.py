@@ -108,6 +108,11 @@ class Engine(ABC):
     @abstractmethod
     def close(self) -> None: ...
 
+    def mute_model_muscles(self) -> None:
+        """Give the model file's own muscle actuators no force from the next scene on: the
+        controller computes the muscles' forces itself. Engines that do not simulate a
+        file's muscles have nothing to mute."""
+
     def physics_notes(self) -> dict:
         """What the engine changed of the physics asked for, or how it ran, for the log's
         physics record (engine-specific keys)."""

@@ -47,6 +47,7 @@ class MuJoCoEngine(Engine):
         self.u = source.units
         self.timestep = physics.timestep
         self.time = 0.0
+        self._muted = False
         self.spec = self._load_spec()
         self._fixed: dict[str, float] = {}
         self._compile()
@@ -77,7 +78,20 @@ class MuJoCoEngine(Engine):
         for g in spec.geoms:
             if g.contype or g.conaffinity:
                 g.contype, g.conaffinity = BODY_TYPE, BODY_AFFINITY
+        if self._muted:
+            for a in spec.actuators:
+                if a.gaintype == mujoco.mjtGain.mjGAIN_MUSCLE:
+                    a.gaintype, a.biastype = mujoco.mjtGain.mjGAIN_FIXED, mujoco.mjtBias.mjBIAS_NONE
+                    a.gainprm[:] = 0.0
+                    a.biasprm[:] = 0.0
         return spec
+
+    def mute_model_muscles(self) -> None:
+        """MuJoCo's <muscle> actuators (MJCF written by scan2sim has them) would add their
+        passive force to the controller's Hill forces: they get no gain and no bias in every
+        spec loaded from now on (build_scene loads a fresh one)."""
+        self._muted = True
+        self.spec = self._load_spec()
 
     def _compile(self):
         try:
