@@ -350,6 +350,8 @@ class PathWrap:
 
 MuscleKind = Literal["millard2012", "thelen2003", "ekeberg"]
 TendonKind = Literal["rigid", "elastic"]
+MILLARD_CURVES = ("ActiveForceLengthCurve", "ForceVelocityCurve", "FiberForceLengthCurve", "TendonForceLengthCurve")
+"""A Millard muscle's curves; its `parameters` name their properties "<curve>.<property>"."""
 
 
 @dataclass
@@ -357,8 +359,9 @@ class Muscle:
     """A Hill-type muscle-tendon unit along a path of points, possibly wrapping over
     surfaces. `kind` picks the force law: Millard 2012 equilibrium, Thelen 2003, or the
     Ekeberg spring-damper; `tendon` whether the tendon stretches. `parameters` holds a
-    law's own constants (Thelen's FmaxTendonStrain, KshapeActive, ...) under their
-    OpenSim names; missing ones take the law's defaults."""
+    law's own constants under their OpenSim names (Thelen's FmaxTendonStrain, ...;
+    Millard's fiber_damping and curve properties such as
+    "ActiveForceLengthCurve.minimum_value"); missing ones take the law's defaults."""
 
     name: str
     points: list[MusclePoint]

@@ -21,7 +21,7 @@ from scan2sim.outputs import check_output, file_mark
 
 from .files import copy_meshes, staged_output
 from .xmlnum import element as _sub, number as _num, vector as _vec
-from .model import WORLD, Coupling, Curve, Dof, Joint, Mesh, Model, ModelError, Muscle
+from .model import MILLARD_CURVES, WORLD, Coupling, Curve, Dof, Joint, Mesh, Model, ModelError, Muscle
 from .transforms import Pose
 
 VERSION = "40000"
@@ -289,6 +289,16 @@ class _Writer:
             if key in ("FmaxTendonStrain", "FmaxMuscleStrain", "KshapeActive", "KshapePassive", "Af", "Flen",
                        "fv_linear_extrap_threshold", "default_activation") and mu.kind == "thelen2003":
                 _sub(el, key, _num(value))
+        if mu.kind == "millard2012":
+            for key in ("fiber_damping", "minimum_activation", "default_activation"):
+                if key in mu.parameters:
+                    _sub(el, key, _num(mu.parameters[key]))
+            for curve in MILLARD_CURVES:
+                props = {k.split(".", 1)[1]: v for k, v in sorted(mu.parameters.items()) if k.startswith(curve + ".")}
+                if props:
+                    curve_el = _sub(el, curve, name=curve)
+                    for prop, value in props.items():
+                        _sub(curve_el, prop, _num(value))
         if mu.kind == "thelen2003":
             _sub(el, "activation_time_constant", _num(mu.activation_time_constant))
             _sub(el, "deactivation_time_constant", _num(mu.deactivation_time_constant))

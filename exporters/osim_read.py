@@ -20,8 +20,8 @@ import numpy as np
 
 from .curves import value_and_slope
 from .files import resolve_mesh_uri
-from .model import (WORLD, Coupling, Curve, Dof, Inertial, Joint, Link, Mesh, Model, ModelError, Muscle,
-                    MusclePoint, PathWrap, Visual, WrapSurface)
+from .model import (MILLARD_CURVES, WORLD, Coupling, Curve, Dof, Inertial, Joint, Link, Mesh, Model, ModelError,
+                    Muscle, MusclePoint, PathWrap, Visual, WrapSurface)
 from .transforms import Pose
 from .xmlsafe import FileReader, local, parse_numbers, parse_xml
 
@@ -474,6 +474,13 @@ class _Reader(FileReader):
         for tag in ("fiber_damping", "minimum_activation", "default_activation"):
             if el.find(tag) is not None:
                 parameters[tag] = num(tag, 0.0)
+        if kind == "Millard2012EquilibriumMuscle":
+            for curve in MILLARD_CURVES:
+                curve_el = el.find(curve)
+                for prop in _children(curve_el):
+                    if isinstance(prop.tag, str) and (prop.text or "").strip():
+                        tag = local(prop.tag)
+                        parameters[f"{curve}.{tag}"] = float(self.numbers(curve_el, tag, 1, f"{where}/{curve}")[0])
         act = el.find("MuscleFirstOrderActivationDynamicModel")
         # OpenSim's defaults differ: Thelen2003Muscle 15 / 50 ms, the first-order model 10 / 40 ms.
         tau_a = num("activation_time_constant", 0.015 if mapped == "thelen2003" and kind == "Thelen2003Muscle" else 0.01)

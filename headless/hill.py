@@ -1,6 +1,10 @@
 """Hill-type muscle curves: normalised active and passive fibre force against
 normalised fibre length, and the fibre length a muscle-tendon length gives.
 
+Millard (2012), as OpenSim's Millard2012EquilibriumMuscle computes it: quintic Bezier
+curves (headless/millard.py), the fibre's damping beta (`fiber_damping`, default 0.1)
+beside its force-velocity curve, and a rigid tendon when the muscle's `tendon` says so.
+
 Thelen (2003), as OpenSim's Thelen2003Muscle computes them:
   active  f_L(l) = exp(-(l - 1)^2 / gamma)                      gamma = KshapeActive (0.45)
   passive f_PE(l) = (exp(k (l - 1) / e0) - 1) / (exp(k) - 1)     k = KshapePassive (5), e0 = FmaxMuscleStrain (0.6)
@@ -17,6 +21,8 @@ import numpy as np
 from scan2sim.errors import UserError
 from scan2sim.exporters.model import Muscle
 
+from . import millard
+
 THELEN_DEFAULTS = {"KshapeActive": 0.45, "KshapePassive": 5.0, "FmaxMuscleStrain": 0.6, "FmaxTendonStrain": 0.04,
                    "Af": 0.25, "Flen": 1.4}
 """OpenSim's defaults for Thelen2003Muscle."""
@@ -27,20 +33,22 @@ def _param(m: Muscle, name: str) -> float:
 
 
 def _law(m: Muscle) -> str:
-    if m.kind != "thelen2003":
-        raise UserError(f"muscle {m.name!r}: force-length curves of the {m.kind} model are not computed yet; "
-                        "set its kind to thelen2003")
+    if m.kind not in ("thelen2003", "millard2012"):
+        raise UserError(f"muscle {m.name!r}: force-length curves of the {m.kind} model are not computed; "
+                        "set its kind to millard2012 or thelen2003")
     return m.kind
 
 
 def active_force_length(m: Muscle, l_norm):
-    _law(m)
+    if _law(m) == "millard2012":
+        return millard.curves(m).active(l_norm)
     gamma = _param(m, "KshapeActive")
     return np.exp(-((np.asarray(l_norm, dtype=float) - 1.0) ** 2) / gamma)
 
 
 def passive_force_length(m: Muscle, l_norm):
-    _law(m)
+    if _law(m) == "millard2012":
+        return millard.curves(m).passive(l_norm)
     k, e0 = _param(m, "KshapePassive"), _param(m, "FmaxMuscleStrain")
     x = np.asarray(l_norm, dtype=float)
     return np.where(x > 1.0, (np.exp(k * (x - 1.0) / e0) - 1.0) / (math.exp(k) - 1.0), 0.0)
@@ -79,7 +87,8 @@ def _toe(e0: float) -> tuple[float, float]:
 
 def tendon_force_length(m: Muscle, strain):
     """Normalised tendon force at tendon strain (l_T / l_TS - 1)."""
-    _law(m)
+    if _law(m) == "millard2012":
+        return millard.curves(m).tendon(1.0 + np.asarray(strain, dtype=float))
     e_toe, k_lin = _toe(_param(m, "FmaxTendonStrain"))
     x = np.asarray(strain, dtype=float)
     toe = F_TOE / (math.exp(K_TOE) - 1.0) * (np.exp(K_TOE * np.clip(x, 0.0, e_toe) / e_toe) - 1.0)
@@ -141,8 +150,9 @@ def _pennation(m: Muscle, fiber: float) -> float:
 
 def evaluate(m: Muscle, s: MuscleState) -> MuscleState:
     """Fill in the forces and the fibre velocity of `s` from its activation, fibre length,
-    MTU length and MTU velocity."""
-    _law(m)
+    MTU length and MTU velocity (a rigid-tendon Millard muscle: its fibre length too)."""
+    if _law(m) == "millard2012":
+        return _evaluate_millard(m, s)
     lo = float(m.parameters.get("minimum_activation", 0.01))
     a = min(max(s.activation, lo), 1.0)
     phi = _pennation(m, s.fiber_length)
@@ -165,6 +175,9 @@ def equilibrium_fiber_length(m: Muscle, mtu_length: float, activation: float) ->
     """The fibre length at which a muscle at rest (f_V = 1) balances its tendon."""
     from scipy.optimize import brentq
 
+    if m.kind == "millard2012" and m.tendon == "rigid":
+        return float(rigid_tendon_fiber(m, mtu_length)[0])
+
     lo = float(m.parameters.get("minimum_activation", 0.01))
     a = min(max(activation, lo), 1.0)
 
@@ -181,3 +194,68 @@ def equilibrium_fiber_length(m: Muscle, mtu_length: float, activation: float) ->
         raise UserError(f"muscle {m.name!r}: no fibre length balances its tendon at MTU length {mtu_length:.4g} m "
                         "(the tendon is slack or longer than the muscle); check its slack and optimal lengths")
     return float(brentq(error, low, high, xtol=1e-14, rtol=1e-12))
+
+
+# --- Millard 2012 dynamics, as OpenSim's Millard2012EquilibriumMuscle ------------------
+# Elastic tendon: the tendon force f_T / cos(alpha) balanced by a f_L f_V(v) + f_PE +
+# beta v along the fibre, solved for the fibre velocity v (normalised by vmax l_opt; the
+# damping makes the left side strictly increasing in v). Rigid tendon: the fibre length
+# and velocity follow from the MTU's, and the tendon carries the fibre's force.
+
+def _millard_velocity(m: Muscle, curve, a_fal: float, target: float) -> float:
+    """The normalised fibre velocity v with a_fal f_V(v) + beta v = target: strictly
+    increasing in v with damping, and without it through a force-velocity curve whose
+    end slopes are positive (millard.curves), so one root, bracketed by doubling."""
+    from scipy.optimize import brentq
+
+    beta = millard.damping(m)
+    if beta <= 0 and a_fal <= 0:
+        return 0.0
+
+    def g(v):
+        return a_fal * float(curve(v)) + beta * v - target
+
+    low, high = -1.0, 1.0
+    while g(low) > 0:
+        low *= 2.0
+    while g(high) < 0:
+        high *= 2.0
+    return float(brentq(g, low, high, xtol=1e-14, rtol=1e-13))
+
+
+def _evaluate_millard(m: Muscle, s: MuscleState) -> MuscleState:
+    c = millard.curves(m)
+    lo = float(m.parameters.get("minimum_activation", 0.01))
+    a = min(max(s.activation, lo), 1.0)
+    beta = millard.damping(m)
+    l_opt, f0, v_max = m.optimal_fiber_length, m.max_isometric_force, m.max_contraction_velocity * m.optimal_fiber_length
+    shortest = millard.minimum_fiber_length(m)
+    if m.tendon == "rigid":
+        fiber, alpha = rigid_tendon_fiber(m, s.mtu_length)
+        fiber, alpha = float(fiber), float(alpha)
+        along = fiber * math.cos(alpha)
+        s.fiber_velocity = along / fiber * s.mtu_velocity
+        if fiber <= shortest:  # the fibre stops at its shortest, as OpenSim clamps it
+            fiber, alpha, s.fiber_velocity = shortest, _pennation(m, shortest), 0.0
+        s.fiber_length = fiber
+        v = s.fiber_velocity / v_max
+        ln = fiber / l_opt
+        fal, fpe = float(c.active(ln)), float(c.passive(ln))
+        active = a * fal * float(c.velocity(v))
+        s.tendon_force = max(f0 * (active + fpe + beta * v) * math.cos(alpha), 0.0)  # a tendon only pulls
+    else:
+        phi = _pennation(m, s.fiber_length)
+        cos_phi = math.cos(phi)
+        ln = s.fiber_length / l_opt
+        strain = (s.mtu_length - s.fiber_length * cos_phi) / m.tendon_slack_length - 1.0
+        fse = float(c.tendon(1.0 + strain))
+        fal, fpe = float(c.active(ln)), float(c.passive(ln))
+        v = _millard_velocity(m, c.velocity, a * fal, fse / cos_phi - fpe)
+        if s.fiber_length <= shortest and v < 0:
+            v = 0.0
+        active = a * fal * float(c.velocity(v))
+        s.fiber_velocity = v * v_max
+        s.tendon_force = fse * f0
+    s.active_fiber_force = active * f0
+    s.passive_fiber_force = fpe * f0
+    return s
