@@ -39,7 +39,7 @@ def ib_rate(force, max_isometric_force):
 
 
 def has_muscles(log) -> bool:
-    return "controller/muscle_fiber_length" in log.data
+    return "muscles/fiber_length" in log.data
 
 
 def _spec(log) -> dict:
@@ -48,7 +48,7 @@ def _spec(log) -> dict:
 
 
 def muscle_names(log) -> list[str]:
-    n = log.data["controller/muscle_fiber_length"].shape[1]
+    n = log.data["muscles/fiber_length"].shape[1]
     return list(_spec(log).get("muscles", [f"muscle{k}" for k in range(n)]))
 
 
@@ -57,10 +57,10 @@ def afferent_rates(log) -> dict[str, dict[str, np.ndarray]]:
     maximum isometric forces the muscles controller records in the log)."""
     names = muscle_names(log)
     max_isometric_forces = dict(zip(names, _spec(log).get("max_isometric_force", [])))
-    fiber = log.data["controller/muscle_fiber_length"]
-    velocity = log.data["controller/muscle_fiber_velocity"]
-    activation = log.data["controller/muscle_activation"]
-    force = log.data["controller/muscle_tendon_force"]
+    fiber = log.data["muscles/fiber_length"]
+    velocity = log.data["muscles/fiber_velocity"]
+    activation = log.data["muscles/activation"]
+    force = log.data["muscles/tendon_force"]
     out = {}
     for k, name in enumerate(names):
         stretch = (fiber[:, k] - fiber[0, k]) * 1e3

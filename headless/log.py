@@ -59,6 +59,12 @@ class Header:
     """Controller state name -> width of its per-step vector."""
 
 
+def state_dataset(name: str) -> str:
+    """Where a controller state goes in the log: `controller/<name>`, or the group it
+    names itself (the Hill muscles' `muscles/<field>`)."""
+    return name if "/" in name else f"controller/{name}"
+
+
 def one_step(obs, controller_state: dict | None = None):
     """One observation and its controller state as a block of one step (append_steps' arguments)."""
     from .engines.base import Steps
@@ -79,7 +85,7 @@ class LogWriter:
         if header.ball is not None:
             self._shapes.update(BALL_FIELDS)
         for k, w in header.controller_state.items():
-            self._shapes[f"controller/{k}"] = (w,)
+            self._shapes[state_dataset(k)] = (w,)
         self._buffer: dict[str, list] = {k: [] for k in self._shapes}
         self._pending = 0
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -145,7 +151,7 @@ class LogWriter:
             b["ball/angular_velocity"].append(steps.ball_angular_velocity)
         for k, width in self.header.controller_state.items():
             rows = (controller_state or {}).get(k)
-            b[f"controller/{k}"].append(rows if rows is not None else np.full((n, width), np.nan))
+            b[state_dataset(k)].append(rows if rows is not None else np.full((n, width), np.nan))
         self._pending += n
         if self._pending >= self.flush_every:
             self.flush()

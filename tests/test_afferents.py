@@ -51,8 +51,8 @@ def test_stretch_then_release(tmp_path):
     ia = np.array([float(r["muscle1_Ia"]) for r in rows])
     ib = np.array([float(r["muscle1_Ib"]) for r in rows])
     with h5py.File(tmp_path / "run.h5") as f:
-        v = f["controller/muscle_fiber_velocity"][:, 0]
-        force = f["controller/muscle_tendon_force"][:, 0]
+        v = f["muscles/fiber_velocity"][:, 0]
+        force = f["muscles/tendon_force"][:, 0]
     stretching, releasing = v > 0.1, v < -0.03
     assert stretching.sum() > 100 and releasing.sum() > 100
     # Ia follows stretch velocity: high while stretched, below its resting rate while released.

@@ -76,7 +76,7 @@ def test_tug_of_war_follows_opensim(engine, tmp_path):
     with h5py.File(tmp_path / "run.h5") as f:
         names = [n.decode() if isinstance(n, bytes) else n for n in f["joints/names"][:]]
         times, z = f["times"][:], f["joints/position"][:, names.index("block_tz")]
-        assert f["controller/muscle_tendon_force"].shape == (len(times), 2)
+        assert f["muscles/tendon_force"].shape == (len(times), 2)
     sample = np.linspace(0.05, 1.0, 20)
     ours = np.interp(sample, times, z)
     ref = opensim_tug(sample)

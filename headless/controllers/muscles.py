@@ -6,7 +6,7 @@ its state (headless.hill), and the generalised forces sum r F applied to the DoF
 muscles cross; then activation and fibre length advance by one timestep (explicit
 midpoint). Excitations come from a table (CSV or HDF5: a time column and one column
 per muscle, resampled linearly, clamped at its ends), constants, or a callable
-u(time) -> {muscle: excitation}. States go to the log as controller/<name>."""
+u(time) -> {muscle: excitation}. States go to the log's muscles/ group."""
 
 from __future__ import annotations
 
@@ -143,12 +143,12 @@ class HillMuscles(Controller):
         return Action(torque_names=[d.name for d in self.coordinates], tau=tau)
 
     def state_widths(self) -> dict[str, int]:
-        return {f"muscle_{f}": len(self.muscles) for f in STATE_FIELDS}
+        return {f"muscles/{f}": len(self.muscles) for f in STATE_FIELDS}
 
     def state(self) -> dict[str, np.ndarray]:
-        out = {f"muscle_{f}": np.array([getattr(s, f) for s in self.states]) for f in STATE_FIELDS
+        out = {f"muscles/{f}": np.array([getattr(s, f) for s in self.states]) for f in STATE_FIELDS
                if f != "excitation"}
-        out["muscle_excitation"] = self._u.copy()
+        out["muscles/excitation"] = self._u.copy()
         return out
 
     def describe(self) -> dict:
