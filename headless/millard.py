@@ -189,7 +189,12 @@ def _horner_du(c: list[float], u: float) -> float:
 
 
 def _chain(corners, slopes) -> Curve:
-    return Curve(np.array([c[0] for c in corners]), np.array([c[1] for c in corners]), slopes)
+    xs = np.array([c[0] for c in corners])
+    # x(u) must rise through every corner for y(x) to be a function (OpenSim checks the
+    # same as "a C-shaped corner").
+    if not (np.all(np.diff(xs, axis=1) >= 0) and np.all(xs[:, 5] > xs[:, 0]) and np.all(np.isfinite(xs))):
+        raise ValueError("its corners do not follow one another along the curve")
+    return Curve(xs, np.array([c[1] for c in corners]), slopes)
 
 
 def active_force_length_curve(x0, x1, x2, x3, ylow, dydx) -> Curve:

@@ -137,12 +137,16 @@ def test_curve_parameters_survive_an_osim_round_trip(tmp_path):
     assert ref.getTendonForceLengthCurve().get_strain_at_one_norm_force() == 0.06
 
 
-def test_bad_curve_parameters_are_one_sentence(tmp_path):
+@pytest.mark.parametrize("bad", [
+    {"FiberForceLengthCurve": {"strain_at_zero_force": 0.8, "strain_at_one_norm_force": 0.6}},
+    {"ActiveForceLengthCurve": {"transition_norm_fiber_length": 0.3}},
+    {"TendonForceLengthCurve": {"strain_at_one_norm_force": -0.1}}], ids=["fiber", "active", "tendon"])
+def test_bad_curve_parameters_are_one_sentence(bad, tmp_path):
     from scan2sim.errors import UserError
-    model = read_osim(millard_tug(tmp_path, {"FiberForceLengthCurve": {"strain_at_zero_force": 0.8,
-                                                                        "strain_at_one_norm_force": 0.6}}))
-    with pytest.raises(UserError, match="muscle1.*Millard curve parameters"):
-        hill.active_force_length(model.muscles[0], 1.0)
+    model = read_osim(millard_tug(tmp_path, bad))
+    with pytest.raises(UserError, match="muscle1.*Millard curve parameters") as e:
+        hill.evaluate(model.muscles[0], hill.MuscleState(0.5, 0.1, mtu_length=0.3))
+    assert "\n" not in str(e.value)
 
 
 def opensim_forward(path, excitations, times):
