@@ -134,31 +134,27 @@ class Curve:
                 return float(self.ys[-1, 5]) + self.slopes[1] * (x - end)
             k, u = self._scalar_u(x)
             return _horner(self._py[k], u)
-        x = np.asarray(x, dtype=float)
-        flat = np.atleast_1d(x).ravel()
-        out = np.empty_like(flat)
-        x0, x1 = self.xs[0, 0], self.xs[-1, 5]
-        left, right = flat < x0, flat > x1
-        inside = ~(left | right)
-        out[left] = self.ys[0, 0] + self.slopes[0] * (flat[left] - x0)
-        out[right] = self.ys[-1, 5] + self.slopes[1] * (flat[right] - x1)
-        if inside.any():
-            seg, u = self._u(flat[inside])
-            out[inside] = _bezier(u, self.ys[seg])
-        return out.reshape(x.shape) if x.ndim else float(out[0])
+        return self._over(x, lambda flat, x0: self.ys[0, 0] + self.slopes[0] * (flat - x0),
+                          lambda flat, x1: self.ys[-1, 5] + self.slopes[1] * (flat - x1),
+                          lambda seg, u: _bezier(u, self.ys[seg]))
 
     def slope(self, x):
         """dy/dx at x (numbers or an array)."""
+        return self._over(x, lambda flat, x0: np.full_like(flat, self.slopes[0]),
+                          lambda flat, x1: np.full_like(flat, self.slopes[1]),
+                          lambda seg, u: _bezier_du(u, self.ys[seg]) / _bezier_du(u, self.xs[seg]))
+
+    def _over(self, x, left_of, right_of, inside_at):
+        """An array function of x: the two lines beyond the ends, the corners between."""
         x = np.asarray(x, dtype=float)
         flat = np.atleast_1d(x).ravel()
         out = np.empty_like(flat)
         x0, x1 = self.xs[0, 0], self.xs[-1, 5]
         left, right = flat < x0, flat > x1
         inside = ~(left | right)
-        out[left], out[right] = self.slopes[0], self.slopes[1]
+        out[left], out[right] = left_of(flat[left], x0), right_of(flat[right], x1)
         if inside.any():
-            seg, u = self._u(flat[inside])
-            out[inside] = _bezier_du(u, self.ys[seg]) / _bezier_du(u, self.xs[seg])
+            out[inside] = inside_at(*self._u(flat[inside]))
         return out.reshape(x.shape) if x.ndim else float(out[0])
 
 

@@ -5,7 +5,6 @@ forward."""
 
 import shutil
 
-import h5py
 import numpy as np
 import pytest
 from lxml import etree
@@ -13,9 +12,8 @@ from lxml import etree
 from scan2sim.exporters.formats import write_model
 from scan2sim.exporters.osim_read import read_osim
 from scan2sim.headless import hill, millard
-from scan2sim.headless.config import run_config
-from scan2sim.headless.runner import simulate
 
+from test_muscle_sim import tug_against_opensim
 from test_osim import osim_path
 
 THELEN_ONLY = ("FmaxTendonStrain", "FmaxMuscleStrain", "KshapeActive", "KshapePassive", "Af", "Flen",
@@ -149,43 +147,10 @@ def test_bad_curve_parameters_are_one_sentence(bad, tmp_path):
     assert "\n" not in str(e.value)
 
 
-def opensim_forward(path, excitations, times):
-    osim = pytest.importorskip("opensim")
-    om = osim.Model(str(path))
-    ctrl = osim.PrescribedController()
-    for name, u in excitations.items():
-        ctrl.addActuator(om.getMuscles().get(name))
-        ctrl.prescribeControlForActuator(name, osim.Constant(u))
-    om.addController(ctrl)
-    state = om.initSystem()
-    om.equilibrateMuscles(state)
-    manager = osim.Manager(om)
-    manager.setIntegratorAccuracy(1e-8)
-    manager.initialize(state)
-    out = []
-    for t in times:
-        state = manager.integrate(float(t))
-        out.append(om.getCoordinateSet().get("block_tz").getValue(state))
-    return np.array(out)
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("engine", ["mujoco", "pybullet"])
 def test_tug_of_war_with_millard_muscles_follows_opensim(engine, tmp_path):
     pytest.importorskip("opensim")
-    path = millard_tug(tmp_path)
-    excitations = {"muscle1": 0.5, "muscle2": 0.2}
-    model = read_osim(path)
-    target = write_model(model, tmp_path / ("tug.xml" if engine == "mujoco" else "model"))
-    spec = {"model": str(target), "out": str(tmp_path / "run.h5"), "engine": engine, "duration": 1.0,
-            "scene": {"kind": "flat", "hold_tether": False}, "physics": {"timestep": 5e-4},
-            "controller": {"kind": "muscles", "excitations": excitations}, "progress": False}
-    assert simulate(run_config(spec)).status == "finished"
-    with h5py.File(tmp_path / "run.h5") as f:
-        names = [n.decode() if isinstance(n, bytes) else n for n in f["joints/names"][:]]
-        times, z = f["times"][:], f["joints/position"][:, names.index("block_tz")]
-    sample = np.linspace(0.05, 1.0, 20)
-    ours = np.interp(sample, times, z)
-    ref = opensim_forward(path, excitations, sample)
+    ours, ref = tug_against_opensim(millard_tug(tmp_path), engine, tmp_path)
     assert ref[-1] < -0.03
     assert np.abs(ours - ref).max() <= 0.02 * np.abs(ref).max()

@@ -42,11 +42,13 @@ def test_thelen_matches_opensim_state_by_state():
     assert checked == 210
 
 
-def opensim_tug(times):
+def opensim_forward(path, excitations, times):
+    """OpenSim's forward simulation of a TugOfWar file under constant excitations: the
+    block's position at `times`."""
     osim = pytest.importorskip("opensim")
-    om = osim.Model(str(osim_path("TugOfWar")))
+    om = osim.Model(str(path))
     ctrl = osim.PrescribedController()
-    for name, u in EXCITATIONS.items():
+    for name, u in excitations.items():
         ctrl.addActuator(om.getMuscles().get(name))
         ctrl.prescribeControlForActuator(name, osim.Constant(u))
     om.addController(ctrl)
@@ -62,23 +64,28 @@ def opensim_tug(times):
     return np.array(out)
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("engine", ["mujoco", "pybullet"])
-def test_tug_of_war_follows_opensim(engine, tmp_path):
-    pytest.importorskip("opensim")
-    model = read_osim(osim_path("TugOfWar"))
+def tug_against_opensim(path, engine, tmp_path, excitations=EXCITATIONS):
+    """A TugOfWar file read, written for `engine`, run 1 s under the excitations: the
+    block's position and OpenSim's at 20 times from 0.05 s."""
+    model = read_osim(path)
     target = write_model(model, tmp_path / ("tug.xml" if engine == "mujoco" else "model"))
     # The reader turns OpenSim's y-up ground z-up, so gravity acts across the slider as there.
     spec = {"model": str(target), "out": str(tmp_path / "run.h5"), "engine": engine, "duration": 1.0,
             "scene": {"kind": "flat", "hold_tether": False}, "physics": {"timestep": 5e-4},
-            "controller": {"kind": "muscles", "excitations": EXCITATIONS}, "progress": False}
+            "controller": {"kind": "muscles", "excitations": excitations}, "progress": False}
     assert simulate(run_config(spec)).status == "finished"
     with h5py.File(tmp_path / "run.h5") as f:
         names = [n.decode() if isinstance(n, bytes) else n for n in f["joints/names"][:]]
         times, z = f["times"][:], f["joints/position"][:, names.index("block_tz")]
-        assert f["muscles/tendon_force"].shape == (len(times), 2)
+        assert f["muscles/tendon_force"].shape == (len(times), len(model.muscles))
     sample = np.linspace(0.05, 1.0, 20)
-    ours = np.interp(sample, times, z)
-    ref = opensim_tug(sample)
+    return np.interp(sample, times, z), opensim_forward(path, excitations, sample)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("engine", ["mujoco", "pybullet"])
+def test_tug_of_war_follows_opensim(engine, tmp_path):
+    pytest.importorskip("opensim")
+    ours, ref = tug_against_opensim(osim_path("TugOfWar"), engine, tmp_path)
     assert ref[-1] < -0.03  # the stronger-driven muscle wins
     assert np.abs(ours - ref).max() <= 0.02 * np.abs(ref).max()
