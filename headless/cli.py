@@ -23,9 +23,10 @@ def _simulate_args(p: argparse.ArgumentParser):
                    help="coupled phase oscillators driving Ekeberg muscles: a network YAML, or 'tripod' (a tripod "
                         "gait built from the model's legs)")
     c.add_argument("--controller", metavar="FILE.py[:NAME]|MODULE:NAME", help="a step(time, observation) callable")
-    c.add_argument("--muscles", metavar="EXCITATIONS.csv|MUSCLE=U,...",
-                   help="Hill muscles (Thelen 2003) driven by excitations: a table (time column, one column per "
-                        "muscle) or constants like muscle1=0.5,muscle2=0.2")
+    c.add_argument("--muscles", metavar="EXCITATIONS.csv|NETWORK.yaml|MUSCLE=U,...",
+                   help="the model's Hill muscles (Millard 2012 or Thelen 2003) driven by excitations: a table (time "
+                        "column, one column per muscle), an oscillator network whose 'excitations' give muscles "
+                        "flexor or extensor drives (docs/muscles.md), or constants like muscle1=0.5,muscle2=0.2")
     p.add_argument("--kp", type=non_negative, default=0.4,
                    help="replay position gain Kp: stiffness Kp I/dt² per DoF of effective inertia I (default 0.4)")
     p.add_argument("--kd", type=non_negative, default=0.9,

@@ -19,6 +19,7 @@ from scan2sim.exporters.units import MM_G, SI, Units, units_named
 ENGINES = ("pybullet", "mujoco")
 NATIVE = {"pybullet": ("sdf", "urdf"), "mujoco": ("mjcf",)}
 DEFAULT_ENGINE = {"sdf": "pybullet", "urdf": "pybullet", "mjcf": "mujoco", "json": "pybullet"}
+"""Formats not named here (OpenSim) are converted for MuJoCo."""
 SMALL_BODY = 0.02
 """Bodies smaller than this (m) are exported in mm-g for the engine (contact tolerances)."""
 
@@ -74,14 +75,14 @@ def open_source(path: str | Path, engine: str | None = None, units: str | Units 
     (needs the Model), for free-standing runs of a tethered model."""
     given = Path(path)
     if not given.exists():
-        raise UserError(f"model {given} does not exist; give an SDF, MJCF (.xml), URDF or model directory")
+        raise UserError(f"model {given} does not exist; give an SDF, MJCF (.xml), URDF, OpenSim (.osim) or model directory")
     if isinstance(units, str):
         try:
             units = units_named(units)
         except ValueError as e:
             raise UserError(str(e)) from None
     fmt = format_of(given)
-    engine = engine or DEFAULT_ENGINE[fmt]
+    engine = engine or DEFAULT_ENGINE.get(fmt, "mujoco")
     if engine not in ENGINES:
         raise UserError(f"unknown engine {engine!r}; use one of {', '.join(ENGINES)}")
     try:

@@ -826,6 +826,10 @@ def simulate_cases():
     case("oscillators-missing", [*base, "--oscillators", "nope.yaml"], "")
     case("oscillators-not-yaml", [*base, "--oscillators", "n.yaml"], "", setup=text("n.yaml", "a: [\n"))
     case("oscillators-not-mapping", [*base, "--oscillators", "n.yaml"], "", setup=text("n.yaml", "- 1\n"))
+    case("muscles-network-missing", [*base, "--muscles", "nope.yaml"], "")
+    case("muscles-network-not-yaml", [*base, "--muscles", "n.yaml"], "", setup=text("n.yaml", "a: [\n"))
+    case("muscles-network-excitations-only", [*base, "--oscillators", "n.yaml"], "--muscles",
+         setup=text("n.yaml", "oscillators: {a: {}}\nexcitations: [{muscle: m, oscillator: a}]\n"))
     case("model-missing", ["simulate", "nope.xml", "--out", "o.h5"], "does not exist")
     case("model-fifo", ["simulate", "f.xml", "--out", "o.h5"], "FIFO", setup=fifo("f.xml"))
     case("model-dir-empty", ["simulate", "data", "--out", "o.h5"], "")

@@ -89,3 +89,59 @@ def test_tug_of_war_follows_opensim(engine, tmp_path):
     ours, ref = tug_against_opensim(osim_path("TugOfWar"), engine, tmp_path)
     assert ref[-1] < -0.03  # the stronger-driven muscle wins
     assert np.abs(ours - ref).max() <= 0.02 * np.abs(ref).max()
+
+
+NETWORK = {"oscillators": {"tug": {"frequency": 2.0, "amplitude": 1.0, "phase": 0.3}},
+           "excitations": [{"muscle": "muscle1", "oscillator": "tug", "gain": 0.8, "offset": 0.05},
+                           {"muscle": "muscle2", "oscillator": "tug", "role": "extensor", "gain": 0.8,
+                            "offset": 0.05}]}
+
+
+def test_an_oscillator_drives_a_flexor_extensor_pair(tmp_path):
+    """TugOfWar's two muscles as one oscillator's flexor and extensor (a network YAML
+    given to --muscles): the logged excitations are the oscillator's drives, in
+    antiphase, and the block swings at the oscillator's frequency."""
+    import yaml
+    from scan2sim.cli import main
+    target = write_model(read_osim(osim_path("TugOfWar")), tmp_path / "model")
+    net = tmp_path / "net.yaml"
+    net.write_text(yaml.safe_dump(NETWORK))
+    out = tmp_path / "run.h5"
+    assert main(["simulate", str(target), "--muscles", str(net), "--engine", "pybullet", "--scene", "flat",
+                 "--free-tether", "--duration", "1", "--timestep", "5e-4", "--out", str(out), "--no-progress"]) == 0
+    with h5py.File(out) as f:
+        t, u = f["times"][:], f["muscles/excitation"][:]
+        names = [n.decode() if isinstance(n, bytes) else n for n in f["joints/names"][:]]
+        z = f["joints/position"][:, names.index("block_tz")]
+    # Row i holds the excitation of the step that ended there, taken at its start.
+    at = np.concatenate([[0.0], t[:-1]])
+    c = np.cos(0.3 + 2 * np.pi * 2.0 * at)
+    np.testing.assert_allclose(u[:, 0], 0.05 + 0.8 * (1 + c) / 2, atol=1e-9)
+    np.testing.assert_allclose(u[:, 1], 0.05 + 0.8 * (1 - c) / 2, atol=1e-9)
+    swing = np.abs(np.fft.rfft(z - z.mean()))
+    assert np.fft.rfftfreq(len(z), t[1] - t[0])[swing.argmax()] == pytest.approx(2.0, abs=0.25)
+    assert np.ptp(z) > 0.01
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"muscle": "biceps"}, "excitation names muscle 'biceps', which is not a muscle of the model"),
+    ({"oscillator": "LF"}, "names oscillator 'LF', which is not defined"),
+    ({"role": "agonist"}, "role 'agonist'; use flexor or extensor"),
+    ({"gain": -1}, "gain of 'muscle1'"),
+])
+def test_bad_network_excitations_are_one_sentence(change, message):
+    from scan2sim.errors import UserError
+    from scan2sim.headless.controllers.muscles import Excitations
+    spec = {**NETWORK, "excitations": [{**NETWORK["excitations"][0], **change}]}
+    with pytest.raises(UserError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        Excitations(spec, ["muscle1", "muscle2"], 5e-4)
+
+
+def test_an_osim_file_simulates_as_given(tmp_path):
+    """`scan2sim simulate model.osim` converts it for MuJoCo (it was a KeyError)."""
+    from scan2sim.cli import main
+    out = tmp_path / "run.h5"
+    assert main(["simulate", str(osim_path("TugOfWar")), "--muscles", "muscle1=0.5,muscle2=0.2", "--free-tether",
+                 "--duration", "0.05", "--out", str(out), "--no-progress"]) == 0
+    with h5py.File(out) as f:
+        assert f.attrs["engine"] == "mujoco" and f["muscles/tendon_force"].shape[1] == 2

@@ -5,8 +5,9 @@ the MTU velocity from the joint velocities (dl/dt = -sum r q'), the muscle's for
 its state (headless.hill), and the generalised forces sum r F applied to the DoFs the
 muscles cross; then activation and fibre length advance by one timestep (explicit
 midpoint). Excitations come from a table (CSV or HDF5: a time column and one column
-per muscle, resampled linearly, clamped at its ends), constants, or a callable
-u(time) -> {muscle: excitation}. States go to the log's muscles/ group."""
+per muscle, resampled linearly, clamped at its ends), constants, an oscillator network
+(YAML: its `excitations` give each muscle an oscillator's flexor or extensor drive), or
+a callable u(time) -> {muscle: excitation}. States go to the log's muscles/ group."""
 
 from __future__ import annotations
 
@@ -16,8 +17,11 @@ import numpy as np
 
 from scan2sim.errors import UserError
 from scan2sim.exporters.muscle_path import MusclePaths
+from scan2sim.inputs import read_yaml
+from scan2sim.numbers import check_number
 
 from .. import hill
+from ..cpg import PhaseNetwork, need
 from .base import Action, Controller
 from .replay import read_table
 
@@ -27,13 +31,71 @@ STATE_FIELDS = ("activation", "fiber_length", "fiber_velocity", "mtu_length", "m
                 "active_fiber_force", "passive_fiber_force", "excitation")
 
 
+class NetworkExcitations:
+    """Excitations from coupled phase oscillators (headless/cpg.py): each entry of the
+    spec's `excitations` gives a muscle u = clip(offset + gain M, 0, 1), M its
+    oscillator's flexor drive r (1 + cos(θ + ψ))/2 or, for `role: extensor`, the
+    antiphase r (1 − cos(θ + ψ))/2. The network advances one timestep at a time as
+    the run's time passes."""
+
+    ROLES = ("flexor", "extensor")
+
+    def __init__(self, spec: dict, where: str, muscles: list[str], timestep: float):
+        self.network = PhaseNetwork(spec, where)
+        entries = spec.get("excitations")
+        if not isinstance(entries, list) or not entries:
+            raise UserError(f"{where}: needs an 'excitations' list (muscle, oscillator, role, phase, gain, offset) "
+                            "to drive Hill muscles")
+        self.muscles, which, psi, gain, offset, flexor = [], [], [], [], [], []
+        for e in entries:
+            if not isinstance(e, dict):
+                raise UserError(f"{where}: each excitation is a mapping like {{muscle: m1, oscillator: LF}}")
+            name = str(need(e, "muscle", f"{where}: excitation"))
+            if name not in muscles:
+                raise UserError(f"{where}: excitation names muscle {name!r}, which is not a muscle of the model "
+                                f"({', '.join(muscles)})")
+            if name in self.muscles:
+                raise UserError(f"{where}: muscle {name!r} has two excitations; give it one")
+            role = str(e.get("role", "flexor"))
+            if role not in self.ROLES:
+                raise UserError(f"{where}: excitation of {name!r} has role {role!r}; use flexor or extensor")
+            self.muscles.append(name)
+            which.append(self.network.oscillator(str(need(e, "oscillator", f"{where}: excitation of {name!r}")),
+                                                 f"the excitation of {name!r}"))
+            psi.append(check_number(e.get("phase", 0.0), f"{where}: phase of {name!r}", unit="rad"))
+            gain.append(check_number(e.get("gain", 1.0), f"{where}: gain of {name!r}", lo=0))
+            offset.append(check_number(e.get("offset", 0.0), f"{where}: offset of {name!r}", lo=-1, hi=1))
+            flexor.append(role == "flexor")
+        self.which, self.psi = np.array(which, dtype=int), np.array(psi)
+        self.gain, self.offset, self.flexor = np.array(gain), np.array(offset), np.array(flexor)
+        self.timestep, self.time = timestep, 0.0
+
+    def __call__(self, t: float) -> dict[str, float]:
+        while self.time + 0.5 * self.timestep <= t:
+            self.network.advance(self.timestep)
+            self.time += self.timestep
+        mf, me = self.network.drive(self.which, self.psi)
+        u = np.clip(self.offset + self.gain * np.where(self.flexor, mf, me), 0.0, 1.0)
+        return dict(zip(self.muscles, u.tolist()))
+
+
 class Excitations:
     """u(t) per muscle."""
 
-    def __init__(self, source, muscles: list[str]):
+    def __init__(self, source, muscles: list[str], timestep: float | None = None):
+        """`timestep`: the run's, which an oscillator network advances by."""
         self.muscles = muscles
         self.fn = None
-        if callable(source):
+        network = isinstance(source, (str, Path)) and Path(source).suffix.lower() in (".yaml", ".yml") or \
+            isinstance(source, dict) and "oscillators" in source
+        if network and timestep is None:
+            raise TypeError("excitations from an oscillator network need the run's timestep")
+        if isinstance(source, (str, Path)) and Path(source).suffix.lower() in (".yaml", ".yml"):
+            spec = read_yaml(Path(source), "oscillator network")
+            self.fn = NetworkExcitations(spec, str(source), muscles, timestep)
+        elif isinstance(source, dict) and "oscillators" in source:
+            self.fn = NetworkExcitations(source, "oscillator network", muscles, timestep)
+        elif callable(source):
             self.fn = source
         elif isinstance(source, dict):
             unknown = set(source) - set(muscles)
@@ -57,8 +119,8 @@ class Excitations:
 
 
 class HillMuscles(Controller):
-    """`excitations`: a table path, {muscle: u} constants, or a callable u(time) ->
-    {muscle: u}; `initial_activation`: one value or {muscle: a} (default: each muscle's
+    """`excitations`: a table path, {muscle: u} constants, an oscillator network (a YAML
+    path or its dict, with `excitations`), or a callable u(time) -> {muscle: u}; `initial_activation`: one value or {muscle: a} (default: each muscle's
     default_activation, else 0.05)."""
 
     kind = "muscles"
@@ -78,7 +140,7 @@ class HillMuscles(Controller):
         engine.mute_model_muscles()
         self.model, self.paths = model, MusclePaths(model)
         self.muscles = model.muscles
-        self.excitation = Excitations(self.source, [m.name for m in self.muscles])
+        self.excitation = Excitations(self.source, [m.name for m in self.muscles], timestep)
         self.coordinates = [d for d in model.coordinates if d.name in dof_names]
         self.index = [dof_names.index(d.name) for d in self.coordinates]
         defaults = {d.name: d.default for d in self.coordinates}
@@ -89,7 +151,8 @@ class HillMuscles(Controller):
             a0 = self._initial(m)
             fiber = hill.equilibrium_fiber_length(m, length, a0)
             self.states.append(hill.evaluate(m, hill.MuscleState(a0, fiber, mtu_length=length)))
-        self._u = np.zeros(len(self.muscles))
+        u = self.excitation(0.0)
+        self._u = np.array([u[m.name] for m in self.muscles])
 
     def _initial(self, m) -> float:
         if isinstance(self.initial, dict):

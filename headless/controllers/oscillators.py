@@ -1,9 +1,5 @@
-"""Coupled phase oscillators (Ijspeert's CPG model) driving Ekeberg muscles.
-
-    dθ_i/dt = 2π f_i + Σ_j w_ij r_j sin(θ_j − θ_i − φ_ij)      dr_i/dt = a (R_i − r_i)
-
-Each muscle acts on one DoF from one oscillator: M_F = r (1 + cos(θ + ψ)) / 2,
-M_E = r (1 − cos(θ + ψ)) / 2 (flexor and extensor in antiphase) and
+"""Coupled phase oscillators (headless/cpg.py) driving Ekeberg muscles. Each muscle
+acts on one DoF from one oscillator's flexor and extensor drive M_F, M_E:
 
     T = α (M_F − M_E) + β (M_F + M_E + γ) Δφ + δ φ̇,   Δφ = φ_rest − φ
 
@@ -22,6 +18,7 @@ import numpy as np
 from scan2sim.errors import UserError
 from scan2sim.inputs import read_yaml
 
+from ..cpg import PhaseNetwork, need
 from .base import DEFAULT_MAX_TORQUE, Action, Controller
 
 BUILTIN = ("tripod",)
@@ -39,12 +36,6 @@ class MuscleSpec:
     rest: float = 0.0
     phase: float = 0.0
     scale: str = "absolute"
-
-
-def _need(d: dict, key: str, where: str):
-    if key not in d:
-        raise UserError(f"{where}: missing {key!r}")
-    return d[key]
 
 
 class Oscillators(Controller):
@@ -70,36 +61,22 @@ class Oscillators(Controller):
 
     def _parse(self, spec):
         where = str(self.path or self.builtin or "oscillator network")
-        if not isinstance(spec, dict) or not spec.get("oscillators"):
-            raise UserError(f"{where}: needs an 'oscillators' mapping (name -> frequency, amplitude, phase)")
+        self.network = PhaseNetwork(spec, where)
         self.spec = spec
-        f0 = float(spec.get("frequency", 10.0))
-        self.names = list(spec["oscillators"])
-        osc = [spec["oscillators"][n] or {} for n in self.names]
-        self.freq = np.array([float(o.get("frequency", f0)) for o in osc])
-        self.amp = np.array([float(o.get("amplitude", 1.0)) for o in osc])
-        self.theta = np.array([float(o.get("phase", 0.0)) for o in osc])
-        self.r = np.array([float(o.get("initial_amplitude", o.get("amplitude", 1.0))) for o in osc])
-        self.rate = float(spec.get("convergence", 20.0))
-        n = len(self.names)
-        self.w, self.bias = np.zeros((n, n)), np.zeros((n, n))
-        index = {name: k for k, name in enumerate(self.names)}
-        for c in spec.get("couplings", []):
-            src, dst = _need(c, "from", f"{where}: coupling"), _need(c, "to", f"{where}: coupling")
-            for name in (src, dst):
-                if name not in index:
-                    raise UserError(f"{where}: coupling names oscillator {name!r}, which is not defined")
-            self.w[index[dst], index[src]] = float(c.get("weight", 1.0))
-            self.bias[index[dst], index[src]] = float(c.get("bias", 0.0))
+        self.names = self.network.names
         self.muscles = []
         for m in spec.get("muscles", []):
+            for key in ("dof", "oscillator", "alpha", "beta"):
+                need(m, key, f"{where}: muscle")
             ms = MuscleSpec(**{k: (v if k in ("dof", "oscillator", "scale") else float(v)) for k, v in m.items()})
-            if ms.oscillator not in index:
-                raise UserError(f"{where}: muscle on {ms.dof!r} uses oscillator {ms.oscillator!r}, which is not defined")
+            self.network.oscillator(ms.oscillator, f"the muscle on {ms.dof!r}")
             self.muscles.append(ms)
         if not self.muscles:
-            raise UserError(f"{where}: needs a 'muscles' list (dof, oscillator, alpha, beta, gamma, delta, rest)")
-        self._osc_of = np.array([index[m.oscillator] for m in self.muscles])
+            hint = (" (its 'excitations' drive a model's Hill muscles: run it with --muscles)"
+                    if spec.get("excitations") else "")
+            raise UserError(f"{where}: needs a 'muscles' list (dof, oscillator, alpha, beta, gamma, delta, rest)"
+                            + hint)
+        self._osc_of = np.array([self.network.index[m.oscillator] for m in self.muscles])
         self.duration = self._duration if self._duration is not None else spec.get("duration")
         self._tau = np.zeros(len(self.muscles))
         self.max_torque = float(spec["max_torque"]) if spec.get("max_torque") is not None else DEFAULT_MAX_TORQUE
@@ -143,34 +120,26 @@ class Oscillators(Controller):
         for u in np.linspace(0, 2 * np.pi, 48, endpoint=False):
             p = dict(base)
             for m, k in zip(self.muscles, self._osc_of):
-                r = self.amp[k]
-                offset = m.alpha * r * np.cos(self.theta[k] + u + m.phase) / (m.beta * (r + m.gamma)) if m.beta else 0.0
+                r = self.network.amp[k]
+                offset = (m.alpha * r * np.cos(self.network.theta[k] + u + m.phase) / (m.beta * (r + m.gamma))
+                          if m.beta else 0.0)
                 p[m.dof] = m.rest + offset
             out.append(p)
         return out
-
-    def _advance(self):
-        dt = self.timestep
-        diff = self.theta[None, :] - self.theta[:, None] - self.bias
-        dtheta = 2 * np.pi * self.freq + (self.w * self.r[None, :] * np.sin(diff)).sum(1)
-        self.theta = self.theta + dt * dtheta
-        self.r = self.r + dt * self.rate * (self.amp - self.r)
 
     def step(self, time, obs):
         """The Ekeberg torque is a spring-damper about a moving equilibrium,
         T = K (φ_eq − φ) + δ φ̇ with K = β(M_F + M_E + γ), φ_eq = φ_rest + α(M_F − M_E)/K;
         it is handed to the engine's implicit PD motor (gains K dt²/I and −δ dt/I), which
         stays stable against loads far heavier than a leg, like a treadmill ball."""
-        th, r = self.theta[self._osc_of], self.r[self._osc_of]
-        c = np.cos(th + self.psi)
-        mf, me = r * (1 + c) / 2, r * (1 - c) / 2
+        mf, me = self.network.drive(self._osc_of, self.psi)
         k = self.beta * (mf + me + self.gamma)
         eq = self.rest + np.divide(self.alpha * (mf - me), k, out=np.zeros_like(k), where=k != 0)
         phi, dphi = obs.q[self._cols], obs.qd[self._cols]
         self._tau = k * (eq - phi) + self.delta * dphi
         self._eq = eq
         dt = self.timestep
-        self._advance()
+        self.network.advance(dt)
         return Action(self.dofs, eq, np.zeros_like(eq), k * dt ** 2 / self._inertia, -self.delta * dt / self._inertia,
                       self.max_torque)
 
@@ -182,7 +151,7 @@ class Oscillators(Controller):
                 "equilibrium": len(self.muscles)}
 
     def state(self):
-        return {"phase": self.theta, "amplitude": self.r, "muscle_torque": self._tau,
+        return {"phase": self.network.theta, "amplitude": self.network.r, "muscle_torque": self._tau,
                 "equilibrium": getattr(self, "_eq", self.rest)}
 
     def describe(self):

@@ -1,0 +1,63 @@
+"""Coupled phase oscillators (Ijspeert's CPG model), the rhythm both oscillator
+controllers share:
+
+    dθ_i/dt = 2π f_i + Σ_j w_ij r_j sin(θ_j − θ_i − φ_ij)      dr_i/dt = a (R_i − r_i)
+
+advanced by explicit Euler steps. Each oscillator drives a flexor and an extensor in
+antiphase: M_F = r (1 + cos(θ + ψ)) / 2, M_E = r (1 − cos(θ + ψ)) / 2."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from scan2sim.errors import UserError
+
+
+def need(d: dict, key: str, where: str):
+    if key not in d:
+        raise UserError(f"{where}: missing {key!r}")
+    return d[key]
+
+
+class PhaseNetwork:
+    """The `frequency`, `convergence`, `oscillators` and `couplings` of a network spec."""
+
+    def __init__(self, spec, where: str):
+        if not isinstance(spec, dict) or not spec.get("oscillators") or not isinstance(spec["oscillators"], dict):
+            raise UserError(f"{where}: needs an 'oscillators' mapping (name -> frequency, amplitude, phase)")
+        self.where = where
+        f0 = float(spec.get("frequency", 10.0))
+        self.names = list(spec["oscillators"])
+        osc = [spec["oscillators"][n] or {} for n in self.names]
+        self.freq = np.array([float(o.get("frequency", f0)) for o in osc])
+        self.amp = np.array([float(o.get("amplitude", 1.0)) for o in osc])
+        self.theta = np.array([float(o.get("phase", 0.0)) for o in osc])
+        self.r = np.array([float(o.get("initial_amplitude", o.get("amplitude", 1.0))) for o in osc])
+        self.rate = float(spec.get("convergence", 20.0))
+        n = len(self.names)
+        self.w, self.bias = np.zeros((n, n)), np.zeros((n, n))
+        self.index = {name: k for k, name in enumerate(self.names)}
+        for c in spec.get("couplings", []):
+            src, dst = need(c, "from", f"{where}: coupling"), need(c, "to", f"{where}: coupling")
+            for name in (src, dst):
+                self.oscillator(name, "coupling")
+            self.w[self.index[dst], self.index[src]] = float(c.get("weight", 1.0))
+            self.bias[self.index[dst], self.index[src]] = float(c.get("bias", 0.0))
+
+    def oscillator(self, name: str, user: str) -> int:
+        if name not in self.index:
+            raise UserError(f"{self.where}: {user} names oscillator {name!r}, which is not defined "
+                            f"({', '.join(self.names)})")
+        return self.index[name]
+
+    def advance(self, dt: float) -> None:
+        diff = self.theta[None, :] - self.theta[:, None] - self.bias
+        dtheta = 2 * np.pi * self.freq + (self.w * self.r[None, :] * np.sin(diff)).sum(1)
+        self.theta = self.theta + dt * dtheta
+        self.r = self.r + dt * self.rate * (self.amp - self.r)
+
+    def drive(self, which: np.ndarray, psi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(M_F, M_E) of oscillators `which` at phase offsets `psi`, now."""
+        c = np.cos(self.theta[which] + psi)
+        r = self.r[which]
+        return r * (1 + c) / 2, r * (1 - c) / 2
