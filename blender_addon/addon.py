@@ -6,14 +6,14 @@ from __future__ import annotations
 
 import bpy
 
-from .ui import menus, operators, panels
+from .ui import menus, muscle_ops, operators, panels
 
 from .properties import prefs as preferences, props
 
 
 def register(package: str = "scan2sim") -> None:
     props.register()
-    for cls in operators.CLASSES + panels.CLASSES:
+    for cls in operators.CLASSES + muscle_ops.CLASSES + panels.CLASSES:
         bpy.utils.register_class(cls)
     prefs = preferences.preferences_class(package)
     bpy.utils.register_class(prefs)
@@ -25,7 +25,7 @@ def unregister() -> None:
     menus.unregister()
     if preferences.registered["prefs"] is not None:
         bpy.utils.unregister_class(preferences.registered["prefs"])
-    for cls in reversed(operators.CLASSES + panels.CLASSES):
+    for cls in reversed(operators.CLASSES + muscle_ops.CLASSES + panels.CLASSES):
         bpy.utils.unregister_class(cls)
     props.unregister()
     preferences.registered.update(package=None, prefs=None)

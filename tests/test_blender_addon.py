@@ -483,7 +483,7 @@ def draw_all_panels():
 
 def test_every_panel_draws_for_empty_partial_and_complete_rigs(empty, tmp_path, sample):
     empty_logs = draw_all_panels()
-    assert set(empty_logs) == {"Import", "Rig", "Physics", "Check", "Export", "Simulate"}
+    assert set(empty_logs) == {"Import", "Rig", "Physics", "Muscles", "Check", "Export", "Simulate"}
     assert ("label", "Select a rig (armature) or a mesh to rig") in empty_logs["Rig"]
     box_mesh("Part", (0.01, 0.01, 0.01), (0.0, 0.0, 0.0))
     bpy.ops.scan2sim.add_link(mesh="Part", rig="partial")
@@ -500,7 +500,11 @@ def test_every_panel_draws_for_empty_partial_and_complete_rigs(empty, tmp_path, 
     bpy.ops.scan2sim.check()
     box_mesh("Loose", (0.01, 0.01, 0.01), (0.0, 0.0, 0.0))
     bpy.ops.scan2sim.check()
+    bpy.context.view_layer.objects.active = arm
+    bpy.ops.scan2sim.add_muscle(name="m")
+    bpy.ops.scan2sim.add_muscle_point()
     complete = draw_all_panels()
+    assert ("list", "SCAN2SIM_UL_muscle_points") in complete["Muscles"] and ("prop", "kind") in complete["Muscles"]
     assert ("prop", "lower") in complete["Rig"] and ("list", "SCAN2SIM_UL_dofs") in complete["Rig"]
     assert ("list", "SCAN2SIM_UL_lint") in complete["Check"]
     assert ("operator", "scan2sim.simulate") in complete["Simulate"]
@@ -525,6 +529,8 @@ elif state == "complete":
     arm = C.object
     arm.data.bones.active = arm.data.bones["LFCoxa"]
     bpy.ops.scan2sim.check()
+    bpy.ops.scan2sim.add_muscle(name="m")
+    bpy.ops.scan2sim.add_muscle_point()
     s = C.scene.scan2sim
     s.sim_status, s.sim_progress, s.log_path = "running", 0.4, "/tmp/run.h5"
 results = {"items": 0}
@@ -538,7 +544,8 @@ def counting(draw_item):
     return counted
 
 
-for ul in (bpy.types.SCAN2SIM_UL_dofs, bpy.types.SCAN2SIM_UL_lint):
+for ul in (bpy.types.SCAN2SIM_UL_dofs, bpy.types.SCAN2SIM_UL_lint, bpy.types.SCAN2SIM_UL_muscles,
+           bpy.types.SCAN2SIM_UL_muscle_points):
     ul.draw_item = counting(ul.draw_item)
 
 
@@ -588,11 +595,12 @@ def test_every_panel_draws_into_blenders_own_layout(tmp_path, sample, state):
     assert r.returncode == 0 and "RESULT " in r.stdout, f"{r.returncode}\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}"
     results = json.loads(r.stdout.rsplit("RESULT ", 1)[1])
     items = results.pop("items")
-    assert set(results) == {"Import", "Rig", "Physics", "Check", "Export", "Simulate", "File > Import",
+    assert set(results) == {"Import", "Rig", "Physics", "Muscles", "Check", "Export", "Simulate", "File > Import",
                             "File > Export"}
     assert all(v == "ok" for v in results.values()), results
-    # The complete rig's DoF list (LFCoxa: 3 DoFs) and the check list's line draw through Blender's UIList.
-    assert (items >= 4) if state == "complete" else (items == 0), items
+    # The complete rig's DoF list (LFCoxa: 3 DoFs), the check list's line and the muscle and its
+    # point draw through Blender's UIList.
+    assert (items >= 6) if state == "complete" else (items == 0), items
     # Blender's layout does not raise for a name it cannot find: it prints (to stdout) and draws a stub.
     said = r.stdout + r.stderr
     for complaint in ("property not found", "unknown operator", "Traceback", "Error:"):

@@ -14,12 +14,13 @@ import numpy as np
 import trimesh
 
 from scan2sim.exporters.model import (WORLD, Box, Capsule, Collision, Cylinder, Dof, Inertial, Joint, Link, Material,
-                                      Mesh, Model, ModelError, Muscle, MusclePoint, Sphere, Visual)
+                                      Mesh, Model, ModelError, Sphere, Visual)
 from scan2sim.exporters.transforms import Pose
 
 from . import hulls
 from .frames import matrix_np, orthonormal, quat_matrix
 from .meshio import evaluated_arrays, transform, write_stl
+from .muscle_data import rig_muscles
 from ..properties.props import link_name
 
 MESH_TYPES = {"MESH", "CURVE", "SURFACE", "META", "FONT"}
@@ -275,13 +276,7 @@ def gather_model(arm, settings: GatherSettings, depsgraph=None) -> Model:
         jname = p.joint_name or (p.dofs[0].name if len(p.dofs) == 1 and p.dofs[0].name else f"joint_{name}")
         joints.append(Joint(jname, parent or WORLD, name, _dofs(bone, jname), Pose.from_matrix(to_link @ joint_m)))
     uid_to_link = {b.scan2sim.uid: link_name(b) for b in arm.data.bones if b.scan2sim.uid}
-    muscles = []
-    for mu in rig.muscles:
-        points = [MusclePoint(uid_to_link.get(pt.link_uid, f"<missing link {pt.link_uid}>"),
-                              tuple(float(v) for v in pt.position)) for pt in mu.points]
-        muscles.append(Muscle(mu.name, points, float(mu.max_isometric_force), float(mu.optimal_fiber_length),
-                              float(mu.tendon_slack_length), float(mu.pennation_angle),
-                              float(mu.max_contraction_velocity)))
+    muscles, wraps = rig_muscles(rig, uid_to_link)
     meta = {"generator": "scan2sim.blender_addon", "blender": bpy.app.version_string,
             "source": bpy.data.filepath or "<unsaved>", "rig": arm.name}
-    return Model(rig.model_name or arm.name, links, joints, muscles, meta)
+    return Model(rig.model_name or arm.name, links, joints, muscles, meta, wraps)

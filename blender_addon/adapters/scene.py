@@ -17,6 +17,7 @@ from scan2sim.exporters.model import WORLD, Box, Capsule, Cylinder, Mesh, Model,
 from ..properties import props
 from .frames import best_bone_rotation, matrix_np
 from .limits import sync_limits
+from .muscle_data import fill_rig_muscles
 from .meshio import load_mesh_file, new_mesh_data
 
 MIN_BONE_FRACTION = 0.02
@@ -238,16 +239,7 @@ def _build_scene(model: Model, collection, name: str | None) -> bpy.types.Object
             for d in j.dofs:
                 _fill_dof(p.dofs.add(), d)
         _add_geometry(b, arm, bone, lk)
-    for mu in model.muscles:
-        m = rig.muscles.add()
-        m.name = mu.name
-        for attr in ("max_isometric_force", "optimal_fiber_length", "tendon_slack_length", "pennation_angle",
-                     "max_contraction_velocity"):
-            setattr(m, attr, getattr(mu, attr))
-        for pt in mu.points:
-            mp = m.points.add()
-            mp.link_uid = uids[pt.link]
-            mp.position = pt.position
+    fill_rig_muscles(rig, model, uids)
     for name in bone_names.values():
         sync_limits(arm, name)
     if active_before is not None and active_before.name in bpy.context.view_layer.objects:

@@ -117,20 +117,44 @@ class Scan2SimObject(bpy.types.PropertyGroup):
                                           "auto-rig's contact tolerance")
 
 
+MUSCLE_KINDS = [
+    ("millard2012", "Millard 2012", "Millard's equilibrium muscle, as OpenSim's Millard2012EquilibriumMuscle"),
+    ("thelen2003", "Thelen 2003", "Thelen's muscle, as OpenSim's Thelen2003Muscle"),
+    ("ekeberg", "Ekeberg", "Ekeberg's spring-damper muscle"),
+]
+TENDONS = [("rigid", "Rigid", "The tendon does not stretch"), ("elastic", "Elastic", "The tendon stretches")]
+
+
 class Scan2SimMusclePoint(bpy.types.PropertyGroup):
     link_uid: StringProperty(name="Link UID", description="uid of the bone the point is on")
     position: FloatVectorProperty(name="Position", size=3, subtype="TRANSLATION", precision=9,
                                   description="In the link frame (m)")
+    motion_json: StringProperty(name="Conditions", description="A conditional point's DoF and range or a moving "
+                                "point's functions, as model.json writes them (blank: a fixed point)")
 
 
 class Scan2SimMuscle(bpy.types.PropertyGroup):
     name: StringProperty(name="Name")
     points: CollectionProperty(type=Scan2SimMusclePoint)
-    max_isometric_force: FloatProperty(name="Max isometric force", min=0.0, default=1.0, precision=9)
-    optimal_fiber_length: FloatProperty(name="Optimal fibre length", min=0.0, default=0.01, precision=9)
-    tendon_slack_length: FloatProperty(name="Tendon slack length", min=0.0, default=0.0, precision=9)
-    pennation_angle: FloatProperty(name="Pennation angle", min=0.0, default=0.0)
-    max_contraction_velocity: FloatProperty(name="Max contraction velocity", min=0.0, default=10.0)
+    active_point: IntProperty(name="Active point", min=0, default=0)
+    kind: EnumProperty(name="Model", items=MUSCLE_KINDS, default="millard2012")
+    tendon: EnumProperty(name="Tendon", items=TENDONS, default="rigid")
+    max_isometric_force: FloatProperty(name="Max isometric force", min=0.0, default=1.0, precision=9, unit="NONE",
+                                       description="N")
+    optimal_fiber_length: FloatProperty(name="Optimal fibre length", min=0.0, default=0.01, precision=9,
+                                        description="m")
+    tendon_slack_length: FloatProperty(name="Tendon slack length", min=0.0, default=0.0, precision=9,
+                                       description="m")
+    pennation_angle: FloatProperty(name="Pennation angle", min=0.0, max=1.5, default=0.0, subtype="ANGLE")
+    max_contraction_velocity: FloatProperty(name="Max contraction velocity", min=0.0, default=10.0,
+                                            description="Optimal fibre lengths per second")
+    activation_time_constant: FloatProperty(name="Activation time", min=0.0, default=0.01, precision=4,
+                                            description="s")
+    deactivation_time_constant: FloatProperty(name="Deactivation time", min=0.0, default=0.04, precision=4,
+                                              description="s")
+    parameters_json: StringProperty(name="Law constants", description="The law's own constants by their OpenSim "
+                                    "names, as JSON (e.g. {\"fiber_damping\": 0.1})")
+    wraps_json: StringProperty(name="Wraps", description="The wrap surfaces the path may wrap over, as JSON")
 
 
 class Scan2SimRig(bpy.types.PropertyGroup):
@@ -140,6 +164,9 @@ class Scan2SimRig(bpy.types.PropertyGroup):
     model_name: StringProperty(name="Model name")
     base: EnumProperty(name="Base", items=BASES, default="FREE")
     muscles: CollectionProperty(type=Scan2SimMuscle)
+    active_muscle: IntProperty(name="Active muscle", min=0, default=0)
+    wrap_surfaces_json: StringProperty(name="Wrap surfaces", description="The model's wrap surfaces, as JSON, "
+                                       "each on a bone's uid")
     meta_json: StringProperty(name="Provenance", description="The imported model's meta, as JSON")
 
 

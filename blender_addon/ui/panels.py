@@ -1,4 +1,5 @@
-"""The sidebar tab "scan2sim" in the 3D view: Import, Rig, Physics, Check, Export.
+"""The sidebar tab "scan2sim" in the 3D view: Import, Rig, Physics, Muscles, Check,
+Export, Simulate.
 Panels only draw properties and operator buttons; all work is in operators."""
 
 from __future__ import annotations
@@ -147,6 +148,58 @@ class SCAN2SIM_PT_physics(_Panel, bpy.types.Panel):
             layout.label(text="Select a rig to set masses and collisions")
 
 
+class SCAN2SIM_UL_muscles(bpy.types.UIList):
+    def draw_item(self, context, layout, data, item, icon, active_data, active_propname, index=0):
+        row = layout.row(align=True)
+        row.prop(item, "name", text="", emboss=False)
+        row.label(text=f"{item.kind}, {len(item.points)} points")
+
+
+class SCAN2SIM_UL_muscle_points(bpy.types.UIList):
+    def draw_item(self, context, layout, data, item, icon, active_data, active_propname, index=0):
+        arm = item.id_data  # the rig object the muscle belongs to
+        bones = {b.scan2sim.uid: b.name for b in arm.data.bones} if arm.type == "ARMATURE" else {}
+        row = layout.row(align=True)
+        row.label(text=f"{index + 1}: {bones.get(item.link_uid, item.link_uid or '?')}")
+        row.label(text=" ".join(f"{v:.3g}" for v in item.position))
+        if item.motion_json:
+            row.label(text="", icon="DRIVER")
+
+
+class SCAN2SIM_PT_muscles(_Panel, bpy.types.Panel):
+    bl_label = "Muscles"
+    bl_idname = "SCAN2SIM_PT_muscles"
+
+    def draw(self, context):
+        layout = self.layout
+        arm = active_rig(context)
+        if arm is None:
+            layout.label(text="Select a rig to author its muscles")
+            return
+        rig = arm.scan2sim_rig
+        row = layout.row()
+        row.template_list("SCAN2SIM_UL_muscles", "", rig, "muscles", rig, "active_muscle", rows=3)
+        col = row.column(align=True)
+        col.operator("scan2sim.add_muscle", text="", icon="ADD")
+        col.operator("scan2sim.remove_muscle", text="", icon="REMOVE")
+        layout.operator("scan2sim.draw_muscles", icon="CURVE_DATA")
+        if not 0 <= rig.active_muscle < len(rig.muscles):
+            return
+        m = rig.muscles[rig.active_muscle]
+        box = layout.box()
+        for attr in ("kind", "tendon", "max_isometric_force", "optimal_fiber_length", "tendon_slack_length",
+                     "pennation_angle", "max_contraction_velocity", "activation_time_constant",
+                     "deactivation_time_constant", "parameters_json"):
+            box.prop(m, attr)
+        box.label(text="Path (points on the active bone, at the 3D cursor)")
+        row = box.row()
+        row.template_list("SCAN2SIM_UL_muscle_points", "", m, "points", m, "active_point", rows=4)
+        col = row.column(align=True)
+        col.operator("scan2sim.add_muscle_point", text="", icon="ADD")
+        col.operator("scan2sim.move_muscle_point", text="", icon="PIVOT_CURSOR")
+        col.operator("scan2sim.remove_muscle_point", text="", icon="REMOVE")
+
+
 class SCAN2SIM_PT_check(_Panel, bpy.types.Panel):
     bl_label = "Check"
     bl_idname = "SCAN2SIM_PT_check"
@@ -207,5 +260,6 @@ class SCAN2SIM_PT_simulate(_Panel, bpy.types.Panel):
             layout.label(text="Select a rig to simulate it or load a log onto it")
 
 
-CLASSES = (SCAN2SIM_UL_dofs, SCAN2SIM_UL_lint, SCAN2SIM_PT_import, SCAN2SIM_PT_rig, SCAN2SIM_PT_physics,
-           SCAN2SIM_PT_check, SCAN2SIM_PT_export, SCAN2SIM_PT_simulate)
+CLASSES = (SCAN2SIM_UL_dofs, SCAN2SIM_UL_lint, SCAN2SIM_UL_muscles, SCAN2SIM_UL_muscle_points, SCAN2SIM_PT_import,
+           SCAN2SIM_PT_rig, SCAN2SIM_PT_physics, SCAN2SIM_PT_muscles, SCAN2SIM_PT_check, SCAN2SIM_PT_export,
+           SCAN2SIM_PT_simulate)
