@@ -25,7 +25,7 @@ import numpy as np
 
 from .curves import coupled_value
 from .kinematics import Kinematics
-from .model import WORLD, Model, Muscle, WrapSurface
+from .model import WORLD, Model, ModelError, Muscle, WrapSurface
 
 MAX_PASSES = 8
 SETTLED = 0.0005
@@ -285,7 +285,8 @@ def wrap_segment(p1: np.ndarray, p2: np.ndarray, w: WrapSurface, frame: np.ndarr
     elif w.shape in ("ellipsoid", "sphere"):
         found = _ellipsoid(q1, q2, w)
     else:
-        raise NotImplementedError(f"wrap surface {w.name!r}: {w.shape} wrapping is not computed yet")
+        raise ModelError(f"wrap surface {w.name!r} is a {w.shape}, which muscle paths do not wrap over yet; "
+                         "take it out of the muscles' wraps or replace it with a cylinder")
     if found is None:
         return None
     found.r1 = frame[:3, :3] @ found.r1 + frame[:3, 3]

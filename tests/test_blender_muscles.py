@@ -158,3 +158,32 @@ def test_muscle_operators_say_what_is_missing(empty):
     arm.scan2sim_rig.muscles[0].parameters_json = "{oops"
     with pytest.raises(RuntimeError, match="law constants is not valid JSON"):
         bpy.ops.scan2sim.draw_muscles()
+
+
+def test_a_replay_colours_each_muscle_by_its_activation(empty, tmp_path, sample):
+    from scan2sim.blender_addon.replay.animation import LogData, load_log
+    from scan2sim.blender_addon.replay.overlays import MuscleStyle
+    model = with_muscles(sample)
+    write_model_json(model, tmp_path / "in")
+    assert bpy.ops.scan2sim.import_model(filepath=str(tmp_path / "in" / "model.json")) == {"FINISHED"}
+    arm = bpy.context.object
+    n = 31
+    times = np.linspace(0.0, 0.3, n)
+    names = [lk.name for lk in model.links]
+    data = {"times": times,
+            "links/position": np.repeat([[lk.pose.xyz for lk in model.links]], n, axis=0),
+            "links/quaternion": np.repeat([[lk.pose.quat for lk in model.links]], n, axis=0),
+            "muscles/activation": np.column_stack([np.linspace(0.0, 1.0, n), np.full(n, 0.2)])}
+    attrs = {"controller": {"kind": "muscles", "muscles": ["flexor", "extensor"]}, "total_mass": 1e-6}
+    log = LogData.from_arrays(tmp_path / "run.h5", attrs, data, names, [d.name for d in model.dofs])
+    rp = load_log(bpy.context.scene, log, arm)
+    curves = {ob.get("scan2sim_name"): ob for ob in rp.objects["muscles"]}
+    assert set(curves) == {"flexor", "extensor"}
+    style = MuscleStyle()
+    scene = bpy.context.scene
+    for frame, flexor in ((rp.timeline.frame_start, 0.0), (rp.timeline.frame_end, 1.0)):
+        scene.frame_set(frame)
+        for name, level in (("flexor", flexor), ("extensor", 0.2)):
+            colour = np.array(curves[name].data.materials[0].diffuse_color)
+            expected = (1 - level) * np.array(style.rest) + level * np.array(style.active)
+            np.testing.assert_allclose(colour, expected, atol=1e-3, err_msg=f"{name} at frame {frame}")

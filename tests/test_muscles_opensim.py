@@ -88,3 +88,12 @@ def test_cli_writes_tables(tmp_path):
     assert (out / "sensitivity.csv").exists() and (out / "muscle_moments.csv").exists()
     # A second run into the same folder needs --force.
     assert main(["muscles", str(osim_path("TugOfWar")), "--out", str(out), "--no-progress"]) == 2
+
+
+def test_a_torus_wrap_is_one_sentence():
+    import numpy as np
+    from scan2sim.exporters.model import ModelError, WrapSurface
+    from scan2sim.exporters.muscle_path import wrap_segment
+    ring = WrapSurface("ring", "world", "torus", (0.01, 0.03))
+    with pytest.raises(ModelError, match="'ring' is a torus, which muscle paths do not wrap over yet"):
+        wrap_segment(np.zeros(3), np.ones(3), ring, np.eye(4))

@@ -19,6 +19,7 @@ import numpy as np
 from scan2sim.errors import UserError
 
 from . import overlays
+from .muscle_colours import muscle_colours
 
 from ..properties import props
 from ..adapters.frames import matrix_np
@@ -50,6 +51,9 @@ class LogData:
     torque: np.ndarray
     ball_rotation: np.ndarray | None = None
     warnings: list[str] = field(default_factory=list)
+    muscle_names: list[str] = field(default_factory=list)
+    activation: np.ndarray | None = None
+    """(n, muscles) Hill muscle activations (the log's muscles/activation), columns as muscle_names."""
 
     @property
     def n_steps(self) -> int:
@@ -79,6 +83,13 @@ class LogData:
                   get("contacts/point", (n_links, 3)), get("com", (3,)), get("joints/torque", (n_dofs,)),
                   np.asarray(data["ball/rotation"], dtype=float) if "ball/rotation" in data else None,
                   list(warnings))
+        if "muscles/activation" in data:
+            ctrl = attrs.get("controller") or {}
+            ctrl = json.loads(ctrl) if isinstance(ctrl, str) else dict(ctrl)
+            activation = np.asarray(data["muscles/activation"], dtype=float)
+            names = list(ctrl.get("muscles") or [])
+            if len(names) == activation.shape[1]:
+                out.muscle_names, out.activation = names, activation
         return out.trimmed()
 
     @classmethod
@@ -112,6 +123,8 @@ class LogData:
             setattr(self, name, getattr(self, name)[:k])
         if self.ball_rotation is not None:
             self.ball_rotation = self.ball_rotation[:k]
+        if self.activation is not None:
+            self.activation = self.activation[:k]
         return self
 
 
@@ -507,6 +520,8 @@ def load_log(context_or_scene, path_or_log, target, options: ReplayOptions | Non
     coll.children.link(layer)
     objects.update(overlays.build(scene, log, tl, layer, options.overlays, length, ground_height(log),
                                   link_groups=link_groups, link_meshes=meshes, dof_links=dof_links))
+    if is_rig and options.overlays.muscles.show:
+        objects["muscles"] = muscle_colours(target, log, tl, options.overlays.muscles)
     fps = float(options.fps)
     scene.render.fps = max(1, int(round(fps)))
     scene.render.fps_base = scene.render.fps / fps

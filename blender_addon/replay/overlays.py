@@ -71,6 +71,15 @@ class TorqueStyle:
 
 
 @dataclass
+class MuscleStyle:
+    show: bool = True
+    """Draw the rig's muscles, coloured by the log's activations where it has them."""
+    rest: RGBA = (0.55, 0.58, 0.72, 1.0)
+    active: RGBA = (0.92, 0.10, 0.05, 1.0)
+    """Colours at activation 0 and 1."""
+
+
+@dataclass
 class CaptionStyle:
     show: bool = True
     color: RGBA = (0.02, 0.02, 0.02, 1.0)
@@ -85,12 +94,13 @@ class OverlayOptions:
     support: SupportStyle = field(default_factory=SupportStyle)
     torque: TorqueStyle = field(default_factory=TorqueStyle)
     caption: CaptionStyle = field(default_factory=CaptionStyle)
+    muscles: MuscleStyle = field(default_factory=MuscleStyle)
     weight: float | None = None
     """Body weight (N) the automatic scales use; None: from the log's total mass."""
 
     def none(self) -> "OverlayOptions":
         """The same styles with every overlay off."""
-        for part in (self.arrows, self.com, self.support, self.torque, self.caption):
+        for part in (self.arrows, self.com, self.support, self.torque, self.caption, self.muscles):
             part.show = False
         return self
 
