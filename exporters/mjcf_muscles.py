@@ -11,9 +11,9 @@ file's extras ("muscle_notes"):
   out where it is not;
 - a wrap surface becomes a wrapping geom between the two path points it wraps at most
   often over the DoF ranges: a cylinder or a sphere as such (MuJoCo's cylinders are
-  infinite), an ellipsoid as a sphere of the same volume; a quadrant becomes a side
-  site. MuJoCo takes one geom between two sites, so a second wrap on the same segment
-  is left out."""
+  infinite), an ellipsoid as a sphere of the same volume, a torus not at all (noted); a
+  quadrant becomes a side site. MuJoCo takes one geom between two sites, so a second
+  wrap on the same segment is left out."""
 
 from __future__ import annotations
 
@@ -129,6 +129,10 @@ def plan(model: Model) -> MjcfMuscles:
         segment_wraps: dict[int, str] = {}
         for pw in mu.wraps:
             w = surfaces[pw.surface]
+            if w.shape == "torus":
+                out.notes.append(f"muscle {mu.name!r}: torus {w.name!r} left out (MuJoCo wraps over spheres and "
+                                 "cylinders only); the tendon runs straight past it")
+                continue
             k = _wrap_segment(model, paths, mu, pw.surface, kept, defaults)
             if k is None:
                 out.notes.append(f"muscle {mu.name!r}: never wraps over {w.name!r} on the DoF ranges; left out")

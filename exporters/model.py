@@ -328,7 +328,8 @@ WrapShape = Literal["sphere", "cylinder", "ellipsoid", "torus"]
 class WrapSurface:
     """A smooth obstacle muscle paths wrap over, fixed to a link. `dimensions`: sphere
     (radius,); cylinder (radius, length) along local z; ellipsoid (semi-axes a, b, c);
-    torus (inner radius, outer radius) about local z. `quadrant` limits the side the path
+    torus (inner radius: the tube's, outer radius: of the circle through the tube's middle)
+    about local z. `quadrant` limits the side the path
     may pass: "all", or "+x", "-x", "+y", "-y", "+z", "-z" in the surface's frame."""
 
     name: str

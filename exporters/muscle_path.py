@@ -147,6 +147,72 @@ def _beyond_ends(p1, p2, radius: float, length: float, start: float, end: float,
     return True
 
 
+TORUS_CYLINDER = 10000.0
+"""m: the length of the cylinder a torus wrap is computed on (OpenSim's, effectively endless)."""
+
+
+def _stationary_on_line(p1: np.ndarray, p2: np.ndarray, radius: float) -> np.ndarray:
+    """The point of the line from p1 towards p2 whose distance to the circle of `radius`
+    about z in the plane z = 0 is stationary, found from p1 (u = 0) as OpenSim's
+    least-squares search finds it: the root of d(distance²)/du nearest its start."""
+    n = (p2 - p1) / np.linalg.norm(p2 - p1)
+    c2, c3, c4, c5 = 2.0 * float(p1 @ n), float(p1[:2] @ n[:2]), float(n[:2] @ n[:2]), float(p1[:2] @ p1[:2])
+
+    def slope(u: float) -> float:
+        rho = math.sqrt(max(u * u * c4 + 2.0 * c3 * u + c5, 1e-300))
+        return c2 + 2.0 * u - 2.0 * radius * (2.0 * c4 * u + 2.0 * c3) / rho
+
+    u, scale = 0.0, max(float(np.linalg.norm(p2 - p1)), radius, 1e-12)
+    for _ in range(200):
+        f = slope(u)
+        h = 1e-7 * scale
+        d = (slope(u + h) - slope(u - h)) / (2 * h)
+        step = -f / d if d != 0 else -f
+        # Halve a step that does not bring the slope closer to zero (as a least-squares search would).
+        for _ in range(40):
+            if abs(slope(u + step)) < abs(f):
+                break
+            step *= 0.5
+        u += step
+        if abs(step) <= 1e-13 * scale:
+            break
+    return p1 + u * n
+
+
+def _torus(p1: np.ndarray, p2: np.ndarray, w: WrapSurface) -> _Wrapped | None:
+    """OpenSim's torus wrap: the circle through the middle of the tube (radius the outer
+    radius) point nearest the line p1-p2, and there a cylinder of the inner radius along
+    the circle, the path wrapping on its side facing the torus's axis (through the hole)."""
+    inner, outer = w.dimensions
+    axis, sign = _axis_sign(w.quadrant)
+    a1, a2 = _stationary_on_line(p1, p2, outer), _stationary_on_line(p2, p1, outer)
+
+    def distance(a):
+        return math.sqrt(max(float(a @ a) + outer * outer - 2.0 * outer * math.hypot(a[0], a[1]), 0.0))
+
+    if sign:
+        ok = [np.sign(a[axis]) == sign for a in (a1, a2)]
+        if not any(ok):
+            return None
+        a = (a1 if distance(a1) < distance(a2) else a2) if all(ok) else (a1 if ok[0] else a2)
+    else:
+        a = a1 if distance(a1) < distance(a2) else a2
+    rho = math.hypot(a[0], a[1])
+    if rho == 0:
+        return None
+    c = np.array([a[0] * outer / rho, a[1] * outer / rho, 0.0])
+    x = -c / np.linalg.norm(c)
+    y = np.array([0.0, 0.0, -1.0])
+    rows = np.array([x, y, np.cross(x, y)])  # torus -> cylinder frame
+    shift = rows @ -c
+    cyl = WrapSurface(w.name, w.link, "cylinder", (inner, TORUS_CYLINDER), quadrant="+x")
+    found = _cylinder(rows @ p1 + shift, rows @ p2 + shift, cyl)
+    if found is None:
+        return None
+    found.r1, found.r2 = rows.T @ (found.r1 - shift), rows.T @ (found.r2 - shift)
+    return found
+
+
 def nearest_on_ellipsoid(a: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Points of the ellipsoid x^2/a^2 + y^2/b^2 + z^2/c^2 = 1 nearest to each of `points`
     (n, 3): x_i = a_i^2 s_i / (a_i^2 + t), with t found by bisection (vectorised)."""
@@ -284,9 +350,11 @@ def wrap_segment(p1: np.ndarray, p2: np.ndarray, w: WrapSurface, frame: np.ndarr
         found = _cylinder(q1, q2, w)
     elif w.shape in ("ellipsoid", "sphere"):
         found = _ellipsoid(q1, q2, w)
+    elif w.shape == "torus":
+        found = _torus(q1, q2, w)
     else:
-        raise ModelError(f"wrap surface {w.name!r} is a {w.shape}, which muscle paths do not wrap over yet; "
-                         "take it out of the muscles' wraps or replace it with a cylinder")
+        raise ModelError(f"wrap surface {w.name!r} is a {w.shape}, which muscle paths do not wrap over; "
+                         "use a sphere, cylinder, ellipsoid or torus")
     if found is None:
         return None
     found.r1 = frame[:3, :3] @ found.r1 + frame[:3, 3]

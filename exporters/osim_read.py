@@ -149,6 +149,7 @@ class _Reader(FileReader):
         bodies = model_el.findall("BodySet/objects/Body")
         self.bodies = {b.get("name"): b for b in bodies}
         ground = model_el.find("Ground")
+        self.ground = ground
         self.collect_frames(ground, WORLD)
         for b in bodies:
             self.collect_frames(b, b.get("name"))
@@ -373,7 +374,8 @@ class _Reader(FileReader):
     # --- wraps and muscles -----------------------------------------------------------
     def wraps(self) -> list[WrapSurface]:
         out = []
-        for body, el in self.bodies.items():
+        owners = ([(WORLD, self.ground)] if self.ground is not None else []) + list(self.bodies.items())
+        for body, el in owners:
             for w in el.findall("WrapObjectSet/objects/*"):
                 if not isinstance(w.tag, str):
                     continue

@@ -90,10 +90,52 @@ def test_cli_writes_tables(tmp_path):
     assert main(["muscles", str(osim_path("TugOfWar")), "--out", str(out), "--no-progress"]) == 2
 
 
-def test_a_torus_wrap_is_one_sentence():
-    import numpy as np
-    from scan2sim.exporters.model import ModelError, WrapSurface
-    from scan2sim.exporters.muscle_path import wrap_segment
-    ring = WrapSurface("ring", "world", "torus", (0.01, 0.03))
-    with pytest.raises(ModelError, match="'ring' is a torus, which muscle paths do not wrap over yet"):
-        wrap_segment(np.zeros(3), np.ones(3), ring, np.eye(4))
+def torus_tug(tmp_path, rotation, translation, inner, outer, quadrant):
+    """TugOfWar with a WrapTorus on the ground that muscle1 may wrap over."""
+    import shutil
+    from lxml import etree
+    tree = etree.parse(str(osim_path("TugOfWar")))
+    ground = tree.find(".//Ground/WrapObjectSet")
+    objects = ground.find("objects")
+    if objects is None:
+        objects = etree.SubElement(ground, "objects")
+    torus = etree.SubElement(objects, "WrapTorus", name="ring")
+    for tag, value in (("xyz_body_rotation", rotation), ("translation", translation), ("quadrant", quadrant),
+                       ("inner_radius", repr(inner)), ("outer_radius", repr(outer))):
+        etree.SubElement(torus, tag).text = value
+    wraps = tree.find(".//Thelen2003Muscle[@name='muscle1']/GeometryPath/PathWrapSet/objects")
+    wrap = etree.SubElement(wraps, "PathWrap", name="muscle1-ring")
+    for tag, value in (("wrap_object", "ring"), ("method", "hybrid"), ("range", "-1 -1")):
+        etree.SubElement(wrap, tag).text = value
+    out = tmp_path / "tug_torus.osim"
+    tree.write(str(out))
+    shutil.copytree(osim_path("TugOfWar").parent / "Geometry", tmp_path / "Geometry")
+    return out
+
+
+TORI = {"through the tube": ("0 0 0", "0 0.08 -0.2", 0.01, 0.03, "all"),
+        "tilted": ("0.1 0.2 0.3", "0.004 0.078 -0.22", 0.012, 0.03, "all"),
+        "one side": ("0.5 0.1 0.3", "0.01 0.075 -0.25", 0.015, 0.04, "-y")}
+
+
+@pytest.mark.parametrize("torus", list(TORI), ids=list(TORI))
+def test_paths_wrap_over_a_torus_as_in_opensim(torus, tmp_path):
+    """A ground torus the muscle passes through: lengths and moment arms as OpenSim's
+    (which finds the tube's nearest point with a 1e-4 tolerance), and the same after a
+    round trip through the .osim writer; MJCF leaves the torus out with a note."""
+    path = torus_tug(tmp_path, *TORI[torus])
+    model = read_osim(path)
+    assert [(w.link, w.shape) for w in model.wrap_surfaces] == [("world", "torus")]
+    ref = opensim_curves(path, model)
+    ours = {(c.muscle, c.coordinate): c for c in curves(model, SAMPLES)}
+    qs, lengths, arms = ref[("muscle1", "block_tz")]
+    c = ours[("muscle1", "block_tz")]
+    straight = ours[("muscle2", "block_tz")].lengths[::-1]  # the mirror muscle never wraps
+    assert (lengths - straight).max() > 2e-4  # it does wrap
+    np.testing.assert_allclose(c.lengths, lengths, rtol=1e-6)
+    assert np.sqrt(np.mean((c.moment_arms - arms) ** 2)) / np.abs(arms).max() < 1e-4
+    from scan2sim.exporters.formats import write_model
+    back = write_model(model, tmp_path / "back" / "tug.osim")
+    again = opensim_curves(back, read_osim(back))
+    np.testing.assert_allclose(again[("muscle1", "block_tz")][1], lengths, rtol=1e-6)
+    assert main(["convert", str(path), str(tmp_path / "tug.xml")]) == 0

@@ -145,6 +145,5 @@ def _wrap_mesh(w) -> trimesh.Trimesh:
         m = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
         m.apply_scale(d[:3])
         return m
-    # torus: inner and outer radius about local z
-    inner, outer = d[0], d[1]
-    return trimesh.creation.torus(major_radius=0.5 * (inner + outer), minor_radius=0.5 * abs(outer - inner))
+    # torus about local z, as OpenSim's: the tube's radius (inner) round a circle of the outer radius
+    return trimesh.creation.torus(major_radius=d[1], minor_radius=d[0])
