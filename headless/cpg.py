@@ -61,3 +61,19 @@ class PhaseNetwork:
         c = np.cos(self.theta[which] + psi)
         r = self.r[which]
         return r * (1 + c) / 2, r * (1 - c) / 2
+
+
+def excitation_network(network: dict, gain: float = 0.8, offset: float = 0.05) -> dict:
+    """An Ekeberg network's rhythm (e.g. controllers.tripod.tripod_network_for) for Hill
+    muscle pairs (exporters.muscle_pairs): each Ekeberg muscle on DoF d gives d's flexor
+    its oscillator's flexor drive at the muscle's phase and d's extensor the antiphase,
+    u = offset + gain M (the pair's net pull follows the Ekeberg torque's sign)."""
+    from scan2sim.exporters.muscle_pairs import pair_names
+
+    out = {k: v for k, v in network.items() if k != "muscles"}
+    out["excitations"] = []
+    for m in network.get("muscles", []):
+        for role, name in zip(("flexor", "extensor"), pair_names(m["dof"])):
+            out["excitations"].append({"muscle": name, "oscillator": m["oscillator"], "role": role,
+                                       "phase": float(m.get("phase", 0.0)), "gain": gain, "offset": offset})
+    return out
