@@ -181,6 +181,8 @@ class _Writer:
         world = _sub(root, "worldbody")
         for name, pos in self.sites.get(WORLD, []):
             _sub(world, "site", name=name, pos=_vec(pos))
+        for g in self.plan.geoms.get(WORLD, []):
+            self.wrap_geom(world, g)
         self.bodies(world)
         if m.muscles:
             self.muscles(_sub(root, "tendon"), _sub(root, "actuator"))

@@ -11,7 +11,7 @@ import copy
 import numpy as np
 
 from .kinematics import Kinematics
-from .model import Model, ModelError, Muscle, MusclePoint
+from .model import WORLD, Model, ModelError, Muscle, MusclePoint
 
 ARM = 0.01
 """Moment arm, as a fraction of the body's extent."""
@@ -37,7 +37,7 @@ def antagonist_pairs(model: Model, dofs: list[str] | None = None, arm: float | N
     frames = Kinematics(model).transforms({d.name: 0.0 for d in model.coordinates})
     joints = {d.name: (j, d) for j in model.joints for d in j.dofs}
     chosen = dofs if dofs is not None else [n for n, (j, d) in joints.items()
-                                              if d.type == "hinge" and j.parent in frames and j.child in frames]
+                                              if d.type == "hinge" and d.coupling is None and j.parent != WORLD]
     out = copy.deepcopy(model)
     existing = {m.name for m in out.muscles}
     f0 = strength * model.total_mass() * gravity * size / r
@@ -45,8 +45,8 @@ def antagonist_pairs(model: Model, dofs: list[str] | None = None, arm: float | N
         if name not in joints:
             raise ModelError(f"antagonist pairs: the model has no DoF named {name!r}")
         j, d = joints[name]
-        if d.type != "hinge" or j.parent not in frames:
-            raise ModelError(f"antagonist pairs: DoF {name!r} is not a hinge between two links")
+        if d.type != "hinge" or j.parent == WORLD or d.coupling is not None:
+            raise ModelError(f"antagonist pairs: DoF {name!r} is not a free hinge between two links")
         parent, child = frames[j.parent], frames[j.child]
         joint = child @ j.pose.matrix  # the joint frame at the zero pose (SDF's convention)
         axis = joint[:3, :3] @ np.asarray(d.axis, dtype=float)

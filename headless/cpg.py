@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from scan2sim.errors import UserError
+from scan2sim.numbers import check_number
 
 
 def need(d: dict, key: str, where: str):
@@ -26,23 +27,42 @@ class PhaseNetwork:
         if not isinstance(spec, dict) or not spec.get("oscillators") or not isinstance(spec["oscillators"], dict):
             raise UserError(f"{where}: needs an 'oscillators' mapping (name -> frequency, amplitude, phase)")
         self.where = where
-        f0 = float(spec.get("frequency", 10.0))
-        self.names = list(spec["oscillators"])
-        osc = [spec["oscillators"][n] or {} for n in self.names]
-        self.freq = np.array([float(o.get("frequency", f0)) for o in osc])
-        self.amp = np.array([float(o.get("amplitude", 1.0)) for o in osc])
-        self.theta = np.array([float(o.get("phase", 0.0)) for o in osc])
-        self.r = np.array([float(o.get("initial_amplitude", o.get("amplitude", 1.0))) for o in osc])
-        self.rate = float(spec.get("convergence", 20.0))
+        f0 = self._number(spec, "frequency", 10.0, "the network's frequency", lo=0, unit="Hz")
+        self.names = [str(n) for n in spec["oscillators"]]
+        osc = []
+        for name, o in spec["oscillators"].items():
+            o = o or {}
+            if not isinstance(o, dict):
+                raise UserError(f"{where}: oscillator {name!r} is {o!r}; give a mapping like "
+                                "{frequency: 7, amplitude: 1, phase: 0}")
+            osc.append(o)
+        self.freq = np.array([self._number(o, "frequency", f0, f"the frequency of oscillator {n!r}", lo=0, unit="Hz")
+                              for n, o in zip(self.names, osc)])
+        self.amp = np.array([self._number(o, "amplitude", 1.0, f"the amplitude of oscillator {n!r}", lo=0)
+                             for n, o in zip(self.names, osc)])
+        self.theta = np.array([self._number(o, "phase", 0.0, f"the phase of oscillator {n!r}", unit="rad")
+                               for n, o in zip(self.names, osc)])
+        self.r = np.array([self._number(o, "initial_amplitude", a, f"the initial amplitude of oscillator {n!r}", lo=0)
+                           for n, o, a in zip(self.names, osc, self.amp)])
+        self.rate = self._number(spec, "convergence", 20.0, "the network's convergence", lo=0, unit="1/s")
         n = len(self.names)
         self.w, self.bias = np.zeros((n, n)), np.zeros((n, n))
         self.index = {name: k for k, name in enumerate(self.names)}
-        for c in spec.get("couplings", []):
+        couplings = spec.get("couplings", []) or []
+        if not isinstance(couplings, list):
+            raise UserError(f"{where}: 'couplings' is a list of {{from, to, weight, bias}} mappings")
+        for c in couplings:
+            if not isinstance(c, dict):
+                raise UserError(f"{where}: coupling {c!r} is not a mapping like {{from: LF, to: RF, weight: 1}}")
             src, dst = need(c, "from", f"{where}: coupling"), need(c, "to", f"{where}: coupling")
             for name in (src, dst):
                 self.oscillator(name, "coupling")
-            self.w[self.index[dst], self.index[src]] = float(c.get("weight", 1.0))
-            self.bias[self.index[dst], self.index[src]] = float(c.get("bias", 0.0))
+            self.w[self.index[dst], self.index[src]] = self._number(c, "weight", 1.0, f"the weight of coupling {src}->{dst}")
+            self.bias[self.index[dst], self.index[src]] = self._number(c, "bias", 0.0, f"the bias of coupling {src}->{dst}",
+                                                                       unit="rad")
+
+    def _number(self, d: dict, key: str, default: float, what: str, **limits) -> float:
+        return float(check_number(d.get(key, default), f"{self.where}: {what}", **limits))
 
     def oscillator(self, name: str, user: str) -> int:
         if name not in self.index:

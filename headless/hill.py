@@ -39,6 +39,14 @@ def _law(m: Muscle) -> str:
     return m.kind
 
 
+def check_simulated(m: Muscle) -> None:
+    """One sentence for a muscle the step loop cannot run as its law says."""
+    _law(m)
+    if m.kind == "thelen2003" and m.tendon == "rigid":
+        raise UserError(f"muscle {m.name!r}: a Thelen 2003 muscle runs with an elastic tendon only; set its tendon "
+                        "to elastic (OpenSim's ignore_tendon_compliance false) or its kind to millard2012")
+
+
 def active_force_length(m: Muscle, l_norm):
     if _law(m) == "millard2012":
         return millard.curves(m).active(l_norm)

@@ -16,6 +16,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from scan2sim.errors import UserError
 from scan2sim.outputs import file_mark
 from scan2sim import __version__
 from scan2sim.exporters.runlog import FORMAT, FORMAT_VERSION
@@ -59,10 +60,19 @@ class Header:
     """Controller state name -> width of its per-step vector."""
 
 
+STATE_GROUPS = ("muscles/",)
+"""Groups of the log a controller's states may name themselves (the Hill muscles')."""
+
+
 def state_dataset(name: str) -> str:
-    """Where a controller state goes in the log: `controller/<name>`, or the group it
-    names itself (the Hill muscles' `muscles/<field>`)."""
-    return name if "/" in name else f"controller/{name}"
+    """Where a controller state goes in the log: `controller/<name>`, or `muscles/<field>`
+    for a state named so; any other name with a '/' is refused (it could overwrite the
+    log's own datasets)."""
+    if "/" not in name:
+        return f"controller/{name}"
+    if name.startswith(STATE_GROUPS) and "/" not in name[name.index("/") + 1:]:
+        return name
+    raise UserError(f"controller state {name!r}: a state is named without '/' (or muscles/<field>); rename it")
 
 
 def one_step(obs, controller_state: dict | None = None):

@@ -269,14 +269,16 @@ def minimum_fiber_length(m: Muscle) -> float:
 
 def curves(m: Muscle) -> MillardCurves:
     """The muscle's four curves (cached per parameter set), changed as OpenSim changes
-    them for its two formulations: with fibre damping the active force-length curve
+    them for its two formulations: with fibre damping (or a rigid tendon) the active force-length curve
     falls to 0 at its ends and the force-velocity curve is flat beyond ±vmax (the
     damping keeps the fibre velocity defined); without it both must stay invertible, so
     the active curve keeps at least UNDAMPED_MINIMUM and the force-velocity curve's
     slope at ±vmax at least half the slope near it."""
     key = tuple(sorted((k, float(v)) for k, v in m.parameters.items() if k.split(".", 1)[0] in CURVE_NAMES))
     try:
-        return _built(key, damping(m) > 0)
+        # A rigid tendon never needs the force-velocity curve inverted: OpenSim keeps the
+        # damped form's curves for it, damping or not.
+        return _built(key, damping(m) > 0 or m.tendon == "rigid")
     except (ValueError, ZeroDivisionError, FloatingPointError) as e:
         raise UserError(f"muscle {m.name!r}: its Millard curve parameters make no curve ({e}); "
                         "check them against OpenSim's documentation") from None

@@ -63,6 +63,7 @@ def test_muscles_and_wraps_survive_import_and_export(empty, tmp_path, sample):
                 assert b[key] == pytest.approx(a[key], rel=1e-6), key
             else:
                 assert b[key] == a[key], key
+        assert len(pa) == len(pb)
         for p, q in zip(pa, pb):
             np.testing.assert_allclose(q.pop("position"), p.pop("position"), rtol=1e-6, atol=1e-12)
             assert q == p
@@ -71,8 +72,19 @@ def test_muscles_and_wraps_survive_import_and_export(empty, tmp_path, sample):
         assert (v.link, v.shape, v.quadrant) == (w.link, w.shape, w.quadrant)
         np.testing.assert_allclose(v.dimensions, w.dimensions, rtol=1e-9)
         np.testing.assert_allclose(v.pose.xyz, w.pose.xyz, atol=1e-12)
-    # Drawn: one curve per muscle, one mesh per wrap surface, none of them in the export.
+    # Drawn on a posed rig: one curve per muscle, one mesh per wrap surface (where the
+    # surface is at rest once the rig is at rest), none of them in the export.
+    pb = arm.pose.bones[model.links[1].name]
+    pb.rotation_mode = "XYZ"
+    pb.rotation_euler = (0.3, 0.2, 0.1)
+    bpy.context.view_layer.update()
     assert bpy.ops.scan2sim.draw_muscles() == {"FINISHED"}
+    pb.rotation_euler = (0.0, 0.0, 0.0)
+    bpy.context.view_layer.update()
+    ring = next(ob for ob in arm.children_recursive if ob.get("scan2sim_name") == "ring")
+    link = back.link(model.links[1].name)
+    at_rest = np.array(arm.matrix_world) @ link.pose.matrix @ back.wrap_surfaces[1].pose.matrix
+    np.testing.assert_allclose(np.array(ring.matrix_world), at_rest, atol=1e-6)
     shown = {ob.get("scan2sim_name"): ob.type for ob in arm.children if ob.get("scan2sim_display")}
     assert shown == {"flexor": "CURVE", "extensor": "CURVE", "knob": "MESH", "ring": "MESH"}
     assert bpy.ops.scan2sim.export_model(filepath=str(tmp_path / "again"), format="json", units="si") == {"FINISHED"}

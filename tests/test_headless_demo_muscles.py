@@ -17,6 +17,28 @@ from scan2sim.headless.cpg import excitation_network
 from scan2sim.headless.runner import simulate
 
 
+def test_pairs_have_opposite_moment_arms_of_the_set_size(sample):
+    from scan2sim.exporters.model import ModelError
+    from scan2sim.exporters.muscle_path import MusclePaths
+    hinges = [d.name for j in sample.joints if j.parent != "world" for d in j.dofs if d.type == "hinge"]
+    arm = 0.02 * sample.extent()
+    model = antagonist_pairs(sample, hinges[:8], arm=arm)
+    paths = MusclePaths(model)
+    h = 1e-6
+    for d in hinges[:8]:
+        for sign, name in zip((1, -1), pair_names(d)):
+            mu = next(m for m in model.muscles if m.name == name)
+            r = -(paths.length(mu, {d: h}) - paths.length(mu, {d: -h})) / (2 * h)
+            assert r == pytest.approx(sign * arm, rel=1e-6), name
+    every = antagonist_pairs(sample)
+    assert not any(m.name.startswith(j.dofs[0].name) for j in sample.joints if j.parent == "world" and j.dofs
+                   for m in every.muscles)
+    with pytest.raises(ModelError, match="no DoF named 'nope'"):
+        antagonist_pairs(sample, ["nope"])
+    with pytest.raises(ModelError, match="already has a muscle named"):
+        antagonist_pairs(model, hinges[:1])
+
+
 @pytest.mark.slow
 def test_hill_muscle_driven_demo_insect_logs_muscle_states(insect, tmp_path):
     model = read_model(insect)
@@ -47,9 +69,12 @@ def test_hill_muscle_driven_demo_insect_logs_muscle_states(insect, tmp_path):
         assert np.ptp(u[late, f] + u[late, e]) < 0.15, d
         assert np.ptp(a[late, f]) > 0.05, d
     assert (log.data["muscles/tendon_force"][n // 2:] > 0).any(axis=0).all()
-    # The legs move with the muscles.
-    q = np.column_stack([log.joint(d) for d in dofs])
-    assert np.ptp(q, axis=0).max() > 0.05
+    # The legs move the way the muscles pull: each DoF's velocity follows its pair's net
+    # activation (flexor minus extensor), the flexor turning it positive.
+    qd = np.column_stack([log.joint(d, "velocity") for d in dofs])
+    net = np.column_stack([a[:, names.index(pair_names(d)[0])] - a[:, names.index(pair_names(d)[1])] for d in dofs])
+    follows = [np.corrcoef(qd[late, k], net[late, k])[0, 1] for k in range(len(dofs))]
+    assert np.median(follows) > 0.3, follows
     assert main(["analyze", str(tmp_path / "run.h5"), "--out", str(tmp_path / "analysis")]) == 0
     with open(tmp_path / "analysis" / "afferents.csv") as fh:
         header = next(csv.reader(fh))

@@ -34,9 +34,9 @@ DOMAINS = {"ActiveForceLengthCurve": (0.2, 2.1), "ForceVelocityCurve": (-1.3, 1.
            "FiberForceLengthCurve": (0.8, 1.9), "TendonForceLengthCurve": (0.98, 1.12)}
 
 
-def millard_tug(tmp_path, curves: dict | None = None, rigid: bool = False):
+def millard_tug(tmp_path, curves: dict | None = None, rigid: bool = False, damping: float | None = None):
     """TugOfWar with its Thelen muscles made Millard muscles (OpenSim's defaults, or the
-    given curve properties), as a file both OpenSim and scan2sim read."""
+    given curve properties and fibre damping), as a file both OpenSim and scan2sim read."""
     tree = etree.parse(str(osim_path("TugOfWar")))
     for el in tree.iter("Thelen2003Muscle"):
         el.tag = "Millard2012EquilibriumMuscle"
@@ -47,6 +47,8 @@ def millard_tug(tmp_path, curves: dict | None = None, rigid: bool = False):
         if flag is None:
             flag = etree.SubElement(el, "ignore_tendon_compliance")
         flag.text = "true" if rigid else "false"
+        if damping is not None:
+            etree.SubElement(el, "fiber_damping").text = repr(damping)
         for curve, props in (curves or {}).items():
             c = etree.SubElement(el, curve, name=curve)
             for k, v in props.items():
@@ -59,10 +61,14 @@ def millard_tug(tmp_path, curves: dict | None = None, rigid: bool = False):
     return out
 
 
-@pytest.mark.parametrize("given", [None, OTHER], ids=["defaults", "other"])
-def test_curves_match_opensim(given, tmp_path):
+@pytest.mark.parametrize("given, rigid, damping", [(None, False, None), (OTHER, False, None), (OTHER, False, 0.0),
+                                                   (OTHER, True, 0.0)],
+                         ids=["defaults", "other", "other-undamped", "other-rigid-undamped"])
+def test_curves_match_opensim(given, rigid, damping, tmp_path):
+    """OpenSim changes the curves for each formulation: damped or rigid (active curve to
+    0 at its ends, force-velocity flat beyond vmax), elastic and undamped (invertible)."""
     osim = pytest.importorskip("opensim")
-    path = millard_tug(tmp_path, given)
+    path = millard_tug(tmp_path, given, rigid=rigid, damping=damping)
     ours = read_osim(path).muscles[0]
     om = osim.Model(str(path))  # kept: the muscle below lives in it
     om.initSystem()
@@ -85,10 +91,11 @@ def test_curves_match_opensim(given, tmp_path):
                                 + ref.getFiberForceLengthCurve().calcValue(float(v)) for v in ln], rtol=1e-9, atol=1e-12)
 
 
-@pytest.mark.parametrize("rigid", [False, True], ids=["elastic", "rigid"])
-def test_millard_matches_opensim_state_by_state(rigid, tmp_path):
+@pytest.mark.parametrize("rigid, damping", [(False, None), (False, 0.0), (True, None)],
+                         ids=["elastic", "elastic-undamped", "rigid"])
+def test_millard_matches_opensim_state_by_state(rigid, damping, tmp_path):
     osim = pytest.importorskip("opensim")
-    path = millard_tug(tmp_path, OTHER if not rigid else None, rigid=rigid)
+    path = millard_tug(tmp_path, OTHER if not rigid else None, rigid=rigid, damping=damping)
     model = read_osim(path)
     om = osim.Model(str(path))
     state = om.initSystem()

@@ -145,3 +145,11 @@ def test_an_osim_file_simulates_as_given(tmp_path):
                  "--duration", "0.05", "--out", str(out), "--no-progress"]) == 0
     with h5py.File(out) as f:
         assert f.attrs["engine"] == "mujoco" and f["muscles/tendon_force"].shape[1] == 2
+
+
+def test_a_rigid_tendon_thelen_muscle_is_refused_with_a_sentence():
+    from scan2sim.errors import UserError
+    mu = read_osim(osim_path("TugOfWar")).muscles[0]
+    mu.tendon = "rigid"
+    with pytest.raises(UserError, match="Thelen 2003 muscle runs with an elastic tendon only"):
+        hill.check_simulated(mu)

@@ -90,8 +90,9 @@ def test_cli_writes_tables(tmp_path):
     assert main(["muscles", str(osim_path("TugOfWar")), "--out", str(out), "--no-progress"]) == 2
 
 
-def torus_tug(tmp_path, rotation, translation, inner, outer, quadrant):
-    """TugOfWar with a WrapTorus on the ground that muscle1 may wrap over."""
+def ground_wrap_tug(tmp_path, kind, properties: dict):
+    """TugOfWar with a wrap object `kind` (WrapTorus, WrapSphere, ...) named "ring" on
+    the ground that muscle1 may wrap over."""
     import shutil
     from lxml import etree
     tree = etree.parse(str(osim_path("TugOfWar")))
@@ -99,15 +100,14 @@ def torus_tug(tmp_path, rotation, translation, inner, outer, quadrant):
     objects = ground.find("objects")
     if objects is None:
         objects = etree.SubElement(ground, "objects")
-    torus = etree.SubElement(objects, "WrapTorus", name="ring")
-    for tag, value in (("xyz_body_rotation", rotation), ("translation", translation), ("quadrant", quadrant),
-                       ("inner_radius", repr(inner)), ("outer_radius", repr(outer))):
-        etree.SubElement(torus, tag).text = value
+    surface = etree.SubElement(objects, kind, name="ring")
+    for tag, value in properties.items():
+        etree.SubElement(surface, tag).text = value
     wraps = tree.find(".//Thelen2003Muscle[@name='muscle1']/GeometryPath/PathWrapSet/objects")
     wrap = etree.SubElement(wraps, "PathWrap", name="muscle1-ring")
     for tag, value in (("wrap_object", "ring"), ("method", "hybrid"), ("range", "-1 -1")):
         etree.SubElement(wrap, tag).text = value
-    out = tmp_path / "tug_torus.osim"
+    out = tmp_path / f"tug_{kind}.osim"
     tree.write(str(out))
     shutil.copytree(osim_path("TugOfWar").parent / "Geometry", tmp_path / "Geometry")
     return out
@@ -123,7 +123,10 @@ def test_paths_wrap_over_a_torus_as_in_opensim(torus, tmp_path):
     """A ground torus the muscle passes through: lengths and moment arms as OpenSim's
     (which finds the tube's nearest point with a 1e-4 tolerance), and the same after a
     round trip through the .osim writer; MJCF leaves the torus out with a note."""
-    path = torus_tug(tmp_path, *TORI[torus])
+    rotation, translation, inner, outer, quadrant = TORI[torus]
+    path = ground_wrap_tug(tmp_path, "WrapTorus", {"xyz_body_rotation": rotation, "translation": translation,
+                                                   "quadrant": quadrant, "inner_radius": repr(inner),
+                                                   "outer_radius": repr(outer)})
     model = read_osim(path)
     assert [(w.link, w.shape) for w in model.wrap_surfaces] == [("world", "torus")]
     ref = opensim_curves(path, model)
@@ -133,9 +136,31 @@ def test_paths_wrap_over_a_torus_as_in_opensim(torus, tmp_path):
     straight = ours[("muscle2", "block_tz")].lengths[::-1]  # the mirror muscle never wraps
     assert (lengths - straight).max() > 2e-4  # it does wrap
     np.testing.assert_allclose(c.lengths, lengths, rtol=1e-6)
-    assert np.sqrt(np.mean((c.moment_arms - arms) ** 2)) / np.abs(arms).max() < 1e-4
+    assert np.sqrt(np.mean((c.moment_arms - arms) ** 2)) / np.abs(arms).max() < 5e-6
     from scan2sim.exporters.formats import write_model
     back = write_model(model, tmp_path / "back" / "tug.osim")
     again = opensim_curves(back, read_osim(back))
     np.testing.assert_allclose(again[("muscle1", "block_tz")][1], lengths, rtol=1e-6)
+    from scan2sim.exporters.mjcf_muscles import plan
+    assert any("torus 'ring' left out" in note for note in plan(model).notes)
     assert main(["convert", str(path), str(tmp_path / "tug.xml")]) == 0
+
+
+def test_a_ground_wrap_surface_reaches_mujoco(tmp_path):
+    """A wrap sphere on the ground (OpenSim's y-up ground, z-up here) is a geom of
+    MuJoCo's worldbody, and MuJoCo's tendon is as long as the path OpenSim computes."""
+    mujoco = pytest.importorskip("mujoco")
+    path = ground_wrap_tug(tmp_path, "WrapSphere", {"translation": "0.003 0.054 -0.2", "radius": "0.02"})
+    model = read_osim(path)
+    ref = opensim_curves(path, model)
+    assert main(["convert", str(path), str(tmp_path / "tug.xml")]) == 0
+    m = mujoco.MjModel.from_xml_path(str(tmp_path / "tug.xml"))
+    assert m.geom_bodyid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "ring")] == 0
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    length = d.ten_length[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TENDON, "muscle1")]
+    qs, lengths, _ = ref[("muscle1", "block_tz")]
+    straight = ref[("muscle2", "block_tz")][1][::-1]
+    at_zero = int(np.argmin(np.abs(qs)))
+    assert lengths[at_zero] - straight[at_zero] > 1e-3  # it wraps
+    assert length == pytest.approx(lengths[at_zero], rel=1e-6)

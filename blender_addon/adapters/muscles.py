@@ -126,13 +126,21 @@ def draw(arm) -> list:
         ob = bpy.data.objects.new(me.name, me)
         collection.objects.link(ob)
         ob.parent, ob.parent_type, ob.parent_bone = arm, "BONE", bone.name
-        rest = matrix_np(arm.matrix_world) @ link_rest_frame(arm, bone) @ w.pose.matrix
-        ob.matrix_world = mathutils.Matrix(rest.tolist())
+        # Bound at rest, whatever the current pose: a bone child hangs from the bone's tail.
+        tail = matrix_np(bone.matrix_local) @ _translation(0.0, bone.length, 0.0)
+        ob.matrix_parent_inverse = mathutils.Matrix.Identity(4)
+        ob.matrix_basis = mathutils.Matrix((np.linalg.inv(tail) @ link_rest_frame(arm, bone) @ w.pose.matrix).tolist())
         ob[DISPLAY], ob[NAME] = "wrap", w.name
         ob.display_type = "WIRE"
         props.ensure_object(ob).role = "IGNORE"
         out.append(ob)
     return out
+
+
+def _translation(x: float, y: float, z: float) -> np.ndarray:
+    m = np.eye(4)
+    m[:3, 3] = (x, y, z)
+    return m
 
 
 def _wrap_mesh(w) -> trimesh.Trimesh:

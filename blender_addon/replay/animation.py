@@ -20,6 +20,7 @@ from scan2sim.errors import UserError
 
 from . import overlays
 from .muscle_colours import muscle_colours
+from ..adapters import muscles as drawing
 
 from ..properties import props
 from ..adapters.frames import matrix_np
@@ -551,6 +552,8 @@ def clear_replay(scene, target) -> None:
         for pb in target.pose.bones:
             pb.matrix_basis.identity()
     _remove_collection(bpy.data.collections.get(f"{target.name if is_rig else 'scan2sim'}{COLLECTION_SUFFIX}"))
+    if is_rig:
+        drawing.clear(target)  # the muscles the replay drew and coloured
 
 
 def _remove_collection(coll) -> None:
@@ -568,7 +571,7 @@ def _link_meshes(arm) -> dict[str, list]:
     links = {b.name: props.link_name(b) for b in arm.data.bones}
     for ob in arm.children_recursive:
         if ob.type == "MESH" and ob.parent_type == "BONE" and ob.parent_bone in links:
-            if getattr(ob, "scan2sim", None) is not None and ob.scan2sim.role == "COLLISION":
+            if getattr(ob, "scan2sim", None) is not None and ob.scan2sim.role in ("COLLISION", "IGNORE"):
                 continue
             out.setdefault(links[ob.parent_bone], []).append(ob)
     return out

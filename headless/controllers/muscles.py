@@ -136,7 +136,7 @@ class HillMuscles(Controller):
             raise UserError("the muscles controller needs a model with muscles (model.json, MJCF or SDF written by "
                             "scan2sim, or an .osim converted with scan2sim convert)")
         for m in model.muscles:
-            hill._law(m)
+            hill.check_simulated(m)
         engine.mute_model_muscles()
         self.model, self.paths = model, MusclePaths(model)
         self.muscles = model.muscles

@@ -91,7 +91,6 @@ class MuJoCoEngine(Engine):
         passive force to the controller's Hill forces: they get no gain and no bias in every
         spec loaded from now on (build_scene loads a fresh one)."""
         self._muted = True
-        self.spec = self._load_spec()
 
     def _compile(self):
         try:
