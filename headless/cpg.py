@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from scan2sim.errors import UserError
+from scan2sim.exporters.muscle_pairs import pair_names
 from scan2sim.numbers import check_number
 
 
@@ -57,9 +58,9 @@ class PhaseNetwork:
             src, dst = need(c, "from", f"{where}: coupling"), need(c, "to", f"{where}: coupling")
             for name in (src, dst):
                 self.oscillator(name, "coupling")
-            self.w[self.index[dst], self.index[src]] = self._number(c, "weight", 1.0, f"the weight of coupling {src}->{dst}")
-            self.bias[self.index[dst], self.index[src]] = self._number(c, "bias", 0.0, f"the bias of coupling {src}->{dst}",
-                                                                       unit="rad")
+            at = self.index[dst], self.index[src]
+            self.w[at] = self._number(c, "weight", 1.0, f"the weight of coupling {src}->{dst}")
+            self.bias[at] = self._number(c, "bias", 0.0, f"the bias of coupling {src}->{dst}", unit="rad")
 
     def _number(self, d: dict, key: str, default: float, what: str, **limits) -> float:
         return float(check_number(d.get(key, default), f"{self.where}: {what}", **limits))
@@ -88,8 +89,6 @@ def excitation_network(network: dict, gain: float = 0.8, offset: float = 0.05) -
     muscle pairs (exporters.muscle_pairs): each Ekeberg muscle on DoF d gives d's flexor
     its oscillator's flexor drive at the muscle's phase and d's extensor the antiphase,
     u = offset + gain M (the pair's net pull follows the Ekeberg torque's sign)."""
-    from scan2sim.exporters.muscle_pairs import pair_names
-
     out = {k: v for k, v in network.items() if k != "muscles"}
     out["excitations"] = []
     for m in network.get("muscles", []):

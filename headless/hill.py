@@ -127,11 +127,15 @@ def normalized_fiber_velocity(m: Muscle, a: float, fal: float, force: float) -> 
     return v0 + slope * (force - f0)
 
 
+def clamped_activation(m: Muscle, a: float) -> float:
+    """`a` within [the muscle's minimum activation (default 0.01), 1]."""
+    return min(max(a, float(m.parameters.get("minimum_activation", 0.01))), 1.0)
+
+
 def activation_rate(m: Muscle, a: float, u: float) -> float:
     """Thelen 2003 eq 1: da/dt = (u - a) / tau, tau = t_act (0.5 + 1.5 a) rising and
     t_deact / (0.5 + 1.5 a) falling, both clamped to [minimum activation, 1]."""
-    lo = float(m.parameters.get("minimum_activation", 0.01))
-    a, u = min(max(a, lo), 1.0), min(max(u, lo), 1.0)
+    a, u = clamped_activation(m, a), clamped_activation(m, u)
     tau = (m.activation_time_constant * (0.5 + 1.5 * a) if u > a
            else m.deactivation_time_constant / (0.5 + 1.5 * a))
     return (u - a) / tau
@@ -161,8 +165,7 @@ def evaluate(m: Muscle, s: MuscleState) -> MuscleState:
     MTU length and MTU velocity (a rigid-tendon Millard muscle: its fibre length too)."""
     if _law(m) == "millard2012":
         return _evaluate_millard(m, s)
-    lo = float(m.parameters.get("minimum_activation", 0.01))
-    a = min(max(s.activation, lo), 1.0)
+    a = clamped_activation(m, s.activation)
     phi = _pennation(m, s.fiber_length)
     cos_phi = math.cos(phi)
     tendon = s.mtu_length - s.fiber_length * cos_phi
@@ -186,8 +189,7 @@ def equilibrium_fiber_length(m: Muscle, mtu_length: float, activation: float) ->
     if m.kind == "millard2012" and m.tendon == "rigid":
         return float(rigid_tendon_fiber(m, mtu_length)[0])
 
-    lo = float(m.parameters.get("minimum_activation", 0.01))
-    a = min(max(activation, lo), 1.0)
+    a = clamped_activation(m, activation)
 
     def error(fiber):
         phi = _pennation(m, fiber)
@@ -233,10 +235,10 @@ def _millard_velocity(m: Muscle, curve, a_fal: float, target: float) -> float:
 
 def _evaluate_millard(m: Muscle, s: MuscleState) -> MuscleState:
     c = millard.curves(m)
-    lo = float(m.parameters.get("minimum_activation", 0.01))
-    a = min(max(s.activation, lo), 1.0)
+    a = clamped_activation(m, s.activation)
     beta = millard.damping(m)
-    l_opt, f0, v_max = m.optimal_fiber_length, m.max_isometric_force, m.max_contraction_velocity * m.optimal_fiber_length
+    l_opt, f0 = m.optimal_fiber_length, m.max_isometric_force
+    v_max = m.max_contraction_velocity * m.optimal_fiber_length
     shortest = millard.minimum_fiber_length(m)
     if m.tendon == "rigid":
         fiber, alpha = rigid_tendon_fiber(m, s.mtu_length)

@@ -94,8 +94,10 @@ class LogWriter:
         self._shapes = {k: f(nd, nl) for k, f in STEP_FIELDS.items()}
         if header.ball is not None:
             self._shapes.update(BALL_FIELDS)
-        for k, w in header.controller_state.items():
-            self._shapes[state_dataset(k)] = (w,)
+        self._states = {k: (state_dataset(k), w) for k, w in header.controller_state.items()}
+        """Controller state name -> (its dataset, its width)."""
+        for dataset, w in self._states.values():
+            self._shapes[dataset] = (w,)
         self._buffer: dict[str, list] = {k: [] for k in self._shapes}
         self._pending = 0
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -159,9 +161,9 @@ class LogWriter:
         if "ball/rotation" in b:
             b["ball/rotation"].append(steps.ball_rotation)
             b["ball/angular_velocity"].append(steps.ball_angular_velocity)
-        for k, width in self.header.controller_state.items():
+        for k, (dataset, width) in self._states.items():
             rows = (controller_state or {}).get(k)
-            b[state_dataset(k)].append(rows if rows is not None else np.full((n, width), np.nan))
+            b[dataset].append(rows if rows is not None else np.full((n, width), np.nan))
         self._pending += n
         if self._pending >= self.flush_every:
             self.flush()

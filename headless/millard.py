@@ -52,21 +52,12 @@ def _corner(x0, y0, dydx0, x1, y1, dydx1, curviness):
     return np.array([x0, xa, xa, xb, xb, x1]), np.array([y0, ya, ya, yb, yb, y1])
 
 
-_BERNSTEIN = np.array([math.comb(5, k) for k in range(6)], dtype=float)
-
-
-def _bezier(u, p):
-    """Points of the quintic Bezier with control values p (6,) or (n, 6) at u (n,)."""
-    u = u[:, None]
-    k = np.arange(6)
-    return np.sum(_BERNSTEIN * u ** k * (1 - u) ** (5 - k) * p, axis=-1)
-
-
-def _bezier_du(u, p):
-    d = 5.0 * np.diff(p, axis=-1)
-    u = u[:, None]
-    k = np.arange(5)
-    return np.sum(np.array([math.comb(4, j) for j in range(5)]) * u ** k * (1 - u) ** (4 - k) * d, axis=-1)
+def _poly(coefficients: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Row i's polynomial (coefficients highest first) at u[i], by Horner's rule."""
+    out = np.zeros_like(u)
+    for column in coefficients.T:
+        out = out * u + column
+    return out
 
 
 @dataclass(frozen=True)
@@ -78,10 +69,16 @@ class Curve:
     slopes: tuple[float, float]
 
     def __post_init__(self):
-        # Power-basis coefficients (highest first) per segment, as floats, for the scalar
-        # path the step loop takes once per muscle and step.
-        object.__setattr__(self, "_px", [_power(p) for p in self.xs])
-        object.__setattr__(self, "_py", [_power(p) for p in self.ys])
+        # Power-basis coefficients (highest first) per segment and of their derivatives:
+        # arrays for many points at once, lists of floats for the scalar path the step
+        # loop takes once per muscle and step.
+        cx, cy = np.array([_power(p) for p in self.xs]), np.array([_power(p) for p in self.ys])
+        slope = np.arange(5, 0, -1)
+        for name, value in (("_cx", cx), ("_cy", cy), ("_dcx", cx[:, :-1] * slope), ("_dcy", cy[:, :-1] * slope)):
+            object.__setattr__(self, name, value)
+        object.__setattr__(self, "_px", cx.tolist())
+        object.__setattr__(self, "_dpx", (cx[:, :-1] * slope).tolist())
+        object.__setattr__(self, "_py", cy.tolist())
         object.__setattr__(self, "_starts", [float(p[0]) for p in self.xs])
 
     def _scalar_u(self, x: float) -> tuple[int, float]:
@@ -100,7 +97,7 @@ class Curve:
                 lo = u
             else:
                 hi = u
-            d = _horner_du(px, u)
+            d = _horner(self._dpx[k], u)
             new = u - f / d if d != 0 else lo - 1.0
             u = new if lo < new < hi else 0.5 * (lo + hi)
         return k, u
@@ -109,16 +106,17 @@ class Curve:
         """(segment, u) of each x inside the curve's domain: Newton on the monotone x(u)."""
         starts = self.xs[:, 0]
         seg = np.clip(np.searchsorted(starts, x, side="right") - 1, 0, len(starts) - 1)
-        px = self.xs[seg]
+        x0, x1 = self.xs[seg, 0], self.xs[seg, 5]
+        cx, dcx = self._cx[seg], self._dcx[seg]
         lo, hi = np.zeros_like(x), np.ones_like(x)
-        u = (x - px[:, 0]) / (px[:, 5] - px[:, 0])
+        u = (x - x0) / (x1 - x0)
         tol = 1e-14 * max(1.0, float(np.abs(x).max(initial=0.0)))
         for _ in range(100):
-            f = _bezier(u, px) - x
+            f = _poly(cx, u) - x
             if np.all(np.abs(f) <= tol):
                 break
             lo, hi = np.where(f < 0, u, lo), np.where(f < 0, hi, u)
-            d = _bezier_du(u, px)
+            d = _poly(dcx, u)
             new = u - f / np.where(np.abs(d) > 1e-300, d, 1e-300)
             bad = (new <= lo) | (new >= hi) | ~np.isfinite(new)
             u = np.where(bad, 0.5 * (lo + hi), new)
@@ -136,13 +134,13 @@ class Curve:
             return _horner(self._py[k], u)
         return self._over(x, lambda flat, x0: self.ys[0, 0] + self.slopes[0] * (flat - x0),
                           lambda flat, x1: self.ys[-1, 5] + self.slopes[1] * (flat - x1),
-                          lambda seg, u: _bezier(u, self.ys[seg]))
+                          lambda seg, u: _poly(self._cy[seg], u))
 
     def slope(self, x):
         """dy/dx at x (numbers or an array)."""
         return self._over(x, lambda flat, x0: np.full_like(flat, self.slopes[0]),
                           lambda flat, x1: np.full_like(flat, self.slopes[1]),
-                          lambda seg, u: _bezier_du(u, self.ys[seg]) / _bezier_du(u, self.xs[seg]))
+                          lambda seg, u: _poly(self._dcy[seg], u) / _poly(self._dcx[seg], u))
 
     def _over(self, x, left_of, right_of, inside_at):
         """An array function of x: the two lines beyond the ends, the corners between."""
@@ -174,13 +172,6 @@ def _horner(c: list[float], u: float) -> float:
     out = 0.0
     for a in c:
         out = out * u + a
-    return out
-
-
-def _horner_du(c: list[float], u: float) -> float:
-    out, n = 0.0, len(c) - 1
-    for i, a in enumerate(c[:-1]):
-        out = out * u + (n - i) * a
     return out
 
 
@@ -269,11 +260,11 @@ def minimum_fiber_length(m: Muscle) -> float:
 
 def curves(m: Muscle) -> MillardCurves:
     """The muscle's four curves (cached per parameter set), changed as OpenSim changes
-    them for its two formulations: with fibre damping (or a rigid tendon) the active force-length curve
-    falls to 0 at its ends and the force-velocity curve is flat beyond ±vmax (the
-    damping keeps the fibre velocity defined); without it both must stay invertible, so
-    the active curve keeps at least UNDAMPED_MINIMUM and the force-velocity curve's
-    slope at ±vmax at least half the slope near it."""
+    them for its two formulations: with fibre damping (or a rigid tendon) the active
+    force-length curve falls to 0 at its ends and the force-velocity curve is flat beyond
+    ±vmax (the damping keeps the fibre velocity defined); without it both must stay
+    invertible, so the active curve keeps at least UNDAMPED_MINIMUM and the
+    force-velocity curve's slope at ±vmax at least half the slope near it."""
     key = tuple(sorted((k, float(v)) for k, v in m.parameters.items() if k.split(".", 1)[0] in CURVE_NAMES))
     try:
         # A rigid tendon never needs the force-velocity curve inverted: OpenSim keeps the

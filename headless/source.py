@@ -75,7 +75,8 @@ def open_source(path: str | Path, engine: str | None = None, units: str | Units 
     (needs the Model), for free-standing runs of a tethered model."""
     given = Path(path)
     if not given.exists():
-        raise UserError(f"model {given} does not exist; give an SDF, MJCF (.xml), URDF, OpenSim (.osim) or model directory")
+        raise UserError(f"model {given} does not exist; give an SDF, MJCF (.xml), URDF, OpenSim (.osim) or model "
+                        "directory")
     if isinstance(units, str):
         try:
             units = units_named(units)

@@ -135,7 +135,8 @@ def test_operators_author_a_muscle_on_the_rig(empty, tmp_path):
     pb.rotation_mode = "XYZ"
     pb.rotation_euler = (0.0, 0.0, 0.6)
     bpy.context.view_layer.update()
-    posed = np.array(arm.matrix_world) @ np.array(pb.matrix) @ np.linalg.inv(np.array(arm.data.bones["LLeg"].matrix_local))
+    rest = np.array(arm.data.bones["LLeg"].matrix_local)
+    posed = np.array(arm.matrix_world) @ np.array(pb.matrix) @ np.linalg.inv(rest)
     expected = (posed @ np.array([0.02, 0.04, 0.004, 1.0]))[:3]
     assert np.linalg.norm(curve_points(curve) - expected, axis=1).min() < 5e-4
     # A point added on the posed leg is stored where it sits at rest.

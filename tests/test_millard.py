@@ -86,9 +86,10 @@ def test_curves_match_opensim(given, rigid, damping, tmp_path):
         np.testing.assert_allclose(curve.slope(x), slope, rtol=1e-7, atol=1e-8, err_msg=name)
     # The isometric force-length curve as hill reports it (active + passive).
     ln = np.linspace(0.5, 1.6, 23)
-    np.testing.assert_allclose(hill.active_force_length(ours, ln) + hill.passive_force_length(ours, ln),
-                               [ref.getActiveForceLengthCurve().calcValue(float(v))
-                                + ref.getFiberForceLengthCurve().calcValue(float(v)) for v in ln], rtol=1e-9, atol=1e-12)
+    expected = [ref.getActiveForceLengthCurve().calcValue(float(v)) + ref.getFiberForceLengthCurve().calcValue(float(v))
+                for v in ln]
+    np.testing.assert_allclose(hill.active_force_length(ours, ln) + hill.passive_force_length(ours, ln), expected,
+                               rtol=1e-9, atol=1e-12)
 
 
 @pytest.mark.parametrize("rigid, damping", [(False, None), (False, 0.0), (True, None)],

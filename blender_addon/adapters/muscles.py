@@ -59,7 +59,7 @@ def _material(name: str, rgba) -> bpy.types.Material:
     return mat
 
 
-def link_rest_frame(arm, bone) -> np.ndarray:
+def link_rest_frame(bone) -> np.ndarray:
     """The link frame of a bone in the armature's space, at rest."""
     return bone_frames(np.eye(4), bone)[1]
 
@@ -97,7 +97,7 @@ def draw(arm) -> list:
             if pt.link != WORLD and bone is None:
                 raise UserError(f"muscle {mu.name!r}: point {k + 1} is on a bone the rig no longer has; "
                                 "move it to a bone with Move Point")
-            frame = link_rest_frame(arm, bone) if bone is not None else np.eye(4)
+            frame = link_rest_frame(bone) if bone is not None else np.eye(4)
             p = frame @ np.append(np.asarray(pt.position, dtype=float), 1.0)
             spline.points[k].co = (*p[:3], 1.0)
             if bone is not None:
@@ -129,7 +129,7 @@ def draw(arm) -> list:
         # Bound at rest, whatever the current pose: a bone child hangs from the bone's tail.
         tail = matrix_np(bone.matrix_local) @ _translation(0.0, bone.length, 0.0)
         ob.matrix_parent_inverse = mathutils.Matrix.Identity(4)
-        ob.matrix_basis = mathutils.Matrix((np.linalg.inv(tail) @ link_rest_frame(arm, bone) @ w.pose.matrix).tolist())
+        ob.matrix_basis = mathutils.Matrix((np.linalg.inv(tail) @ link_rest_frame(bone) @ w.pose.matrix).tolist())
         ob[DISPLAY], ob[NAME] = "wrap", w.name
         ob.display_type = "WIRE"
         props.ensure_object(ob).role = "IGNORE"

@@ -62,8 +62,7 @@ class LogData:
 
     @property
     def scene(self) -> dict:
-        s = self.attrs.get("scene") or {}
-        return json.loads(s) if isinstance(s, str) else dict(s)
+        return _attr_dict(self.attrs, "scene")
 
     @property
     def ball(self) -> dict | None:
@@ -85,10 +84,8 @@ class LogData:
                   np.asarray(data["ball/rotation"], dtype=float) if "ball/rotation" in data else None,
                   list(warnings))
         if "muscles/activation" in data:
-            ctrl = attrs.get("controller") or {}
-            ctrl = json.loads(ctrl) if isinstance(ctrl, str) else dict(ctrl)
             activation = np.asarray(data["muscles/activation"], dtype=float)
-            names = list(ctrl.get("muscles") or [])
+            names = list(_attr_dict(attrs, "controller").get("muscles") or [])
             if len(names) == activation.shape[1]:
                 out.muscle_names, out.activation = names, activation
         return out.trimmed()
@@ -127,6 +124,12 @@ class LogData:
         if self.activation is not None:
             self.activation = self.activation[:k]
         return self
+
+
+def _attr_dict(attrs: dict, key: str) -> dict:
+    """A log attribute that holds a mapping (JSON text in the file, a dict once read)."""
+    value = attrs.get(key) or {}
+    return json.loads(value) if isinstance(value, str) else dict(value)
 
 
 def read_log_file(path: str | Path) -> LogData:

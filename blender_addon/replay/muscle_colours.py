@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..adapters import muscles as drawing
-from .overlays import _material, key_color
+from .overlays import key_color, new_material
 
 
 def muscle_colours(arm, log, tl, style) -> list:
@@ -19,7 +19,7 @@ def muscle_colours(arm, log, tl, style) -> list:
     curves = [ob for ob in shown if ob.get(drawing.DISPLAY) == "muscle"]
     for ob in curves:
         name = ob.get(drawing.NAME)
-        mat = _material(f"muscle {name}", style.rest)
+        mat = new_material(f"muscle {name}", style.rest)
         ob.data.materials.clear()
         ob.data.materials.append(mat)
         if log.activation is not None and name in column:

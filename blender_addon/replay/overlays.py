@@ -131,7 +131,7 @@ def _bsdf(material):
     return next((n for n in tree.nodes if n.type == "BSDF_PRINCIPLED"), None)
 
 
-def _material(name: str, rgba) -> bpy.types.Material:
+def new_material(name: str, rgba) -> bpy.types.Material:
     m = bpy.data.materials.new(name)
     set_color(m, rgba)
     return m
@@ -282,7 +282,7 @@ def _arrow(ctx: _Ctx, name: str, rgba, points: np.ndarray, forces: np.ndarray) -
     shaft = length - head
     base = np.where(hidden[:, None], 0.0, points)
     rot = z_to(direction)
-    mat = _material(f"{name} colour", rgba)
+    mat = new_material(f"{name} colour", rgba)
     sv, sf = _cylinder()
     hv, hf = _cone()
     shaft_ob = _mesh_object(f"{name} shaft", sv, sf, mat, ctx.collection)
@@ -360,14 +360,14 @@ def centre_of_mass(ctx: _Ctx) -> list:
     st = ctx.options.com
     size = st.size if st.size is not None else 0.03 * ctx.length
     fr, com = ctx.tl.frames, ctx.tl.com
-    mat = _material("CoM colour", st.color)
+    mat = new_material("CoM colour", st.color)
     v, f = _sphere(size)
     marker = _mesh_object("CoM", v, f, mat, ctx.collection, smooth=True)
     set_vector_keys(marker, "location", fr, com)
     out = [marker]
     if st.projection:
         v, f = _disc(1.3 * size)
-        ring = _mesh_object("CoM projection", v, f, _material("CoM projection colour", st.color), ctx.collection)
+        ring = _mesh_object("CoM projection", v, f, new_material("CoM projection colour", st.color), ctx.collection)
         below = com.copy()
         below[:, 2] = ctx.ground + 2 * LIFT * ctx.length
         set_vector_keys(ring, "location", fr, below)
@@ -382,7 +382,7 @@ def centre_of_mass(ctx: _Ctx) -> list:
         sp = cu.splines.new("POLY")
         sp.points.add(len(com) - 1)
         sp.points.foreach_set("co", np.column_stack([com, np.ones(len(com))]).ravel().astype(np.float32))
-        cu.materials.append(_material("CoM trail colour", st.color))
+        cu.materials.append(new_material("CoM trail colour", st.color))
         trail = bpy.data.objects.new("CoM trail", cu)
         ctx.collection.objects.link(trail)
         progress = (np.arange(len(fr)) / (len(fr) - 1)).astype(float)
@@ -469,7 +469,7 @@ def support_polygon(ctx: _Ctx, groups: dict[str, list[str]] | None) -> list:
         loc[i, len(ring):] = ring[-1]
         loc[i, :, 2] = ctx.ground + lift
         stable[i] = inside_polygon(ctx.tl.com[i, :2], ring[:, :2])
-    mat = _material("support polygon colour", st.inside)
+    mat = new_material("support polygon colour", st.inside)
     poly = _mesh_object("support polygon", np.zeros((corners, 3)), [tuple(range(corners))], mat, ctx.collection)
     out = [poly]
     for c in range(corners):
@@ -516,7 +516,7 @@ def torque_colours(ctx: _Ctx, link_meshes: dict[str, list], dof_links: dict[str,
         # fmax skips NaN: a DoF MuJoCo welded has no torque.
         level = np.clip(np.nan_to_num(np.fmax.reduce(tau[:, cols], axis=1)) / top, 0.0, 1.0)[:, None]
         colors = (1 - level) * np.asarray(st.cold) + level * np.asarray(st.hot)
-        mat = _material(f"torque {link}", st.cold)
+        mat = new_material(f"torque {link}", st.cold)
         key_color(mat, tl.frames, colors)
         for ob in obs:
             if not ob.material_slots:
@@ -536,7 +536,7 @@ def caption(ctx: _Ctx):
     cu.body = ""
     cu.align_x = "LEFT"
     cu.align_y = "TOP"
-    cu.materials.append(_material("caption colour", st.color))
+    cu.materials.append(new_material("caption colour", st.color))
     ob = bpy.data.objects.new("scan2sim caption", cu)
     ctx.collection.objects.link(ob)
     tl = ctx.tl

@@ -36,7 +36,7 @@ def _link_point(context, arm, bone, location, use_cursor: bool) -> np.ndarray:
     """The point at the cursor (or `location`, world) in the bone's link frame at rest."""
     world = np.array(context.scene.cursor.location if use_cursor else location, dtype=float)
     rest = drawing.rest_from_posed(arm, bone, world)
-    frame = drawing.link_rest_frame(arm, bone)
+    frame = drawing.link_rest_frame(bone)
     return (np.linalg.inv(frame) @ np.append(rest, 1.0))[:3]
 
 

@@ -86,15 +86,15 @@ class Excitations:
         """`timestep`: the run's, which an oscillator network advances by."""
         self.muscles = muscles
         self.fn = None
-        network = isinstance(source, (str, Path)) and Path(source).suffix.lower() in (".yaml", ".yml") or \
-            isinstance(source, dict) and "oscillators" in source
-        if network and timestep is None:
-            raise TypeError("excitations from an oscillator network need the run's timestep")
+        spec, where = None, "oscillator network"
         if isinstance(source, (str, Path)) and Path(source).suffix.lower() in (".yaml", ".yml"):
-            spec = read_yaml(Path(source), "oscillator network")
-            self.fn = NetworkExcitations(spec, str(source), muscles, timestep)
+            spec, where = read_yaml(Path(source), "oscillator network"), str(source)
         elif isinstance(source, dict) and "oscillators" in source:
-            self.fn = NetworkExcitations(source, "oscillator network", muscles, timestep)
+            spec = source
+        if spec is not None:
+            if timestep is None:
+                raise TypeError("excitations from an oscillator network need the run's timestep")
+            self.fn = NetworkExcitations(spec, where, muscles, timestep)
         elif callable(source):
             self.fn = source
         elif isinstance(source, dict):
@@ -120,7 +120,8 @@ class Excitations:
 
 class HillMuscles(Controller):
     """`excitations`: a table path, {muscle: u} constants, an oscillator network (a YAML
-    path or its dict, with `excitations`), or a callable u(time) -> {muscle: u}; `initial_activation`: one value or {muscle: a} (default: each muscle's
+    path or its dict, with `excitations`), or a callable u(time) -> {muscle: u};
+    `initial_activation`: one value or {muscle: a} (default: each muscle's
     default_activation, else 0.05)."""
 
     kind = "muscles"
