@@ -236,20 +236,20 @@ def binned_route(folder: Path, spacing, n: int, workers: int, baseline: bool):
     return mesh, fixed, total
 
 
-def cli_run(folder: Path, spacing, n: int, workers: int, size_gb: float) -> None:
+def cli_run(folder: Path, spacing, n: int, workers: int, size_gb: float, extra=()) -> None:
     """The whole `scan2sim mesh --bin N` command in a subprocess (start-up, imports,
     summary and its surface errors, STL writing included), peak over it and its workers."""
     import subprocess
     out = folder.parent / (folder.name + "_parts")
     cmd = [sys.executable, "-m", "scan2sim.cli", "mesh", str(folder), "--bin", str(n), "--threshold", "115",
-           "--min-component", "1000", "--decimate", "0.01", "--workers", str(workers),
+           "--min-component", "1000", "--decimate", "0.01", "--workers", str(workers), *extra,
            "--voxel-size", ",".join(f"{s * 1e6:.6g}um" for s in spacing), "--out", str(out)]
     try:
         with Peak(children_only=True) as p:
             done = subprocess.run(cmd, capture_output=True, text=True)
         if done.returncode != 0:
             raise RuntimeError(f"scan2sim mesh failed: {done.stderr.strip()[-500:]}")
-        report(f"scan2sim mesh --bin {n} --decimate 0.01 (whole CLI run)", p)
+        report(f"scan2sim mesh --bin {n} {' '.join(extra)} --decimate 0.01 (whole CLI run)", p)
         print(f"  = {p.gb / size_gb:.2f} x the volume; its table: {done.stdout.splitlines()[2].strip()}", flush=True)
     finally:
         shutil.rmtree(out, ignore_errors=True)
@@ -323,6 +323,157 @@ def repair_bench() -> int:
     return 0
 
 
+def previous_binarize(data, threshold: float, min_component: int) -> np.ndarray:
+    """The previous commit's binarize: threshold, fill_voids (3-D), cc3d.dust."""
+    import cc3d
+    import fill_voids
+    m = data >= threshold
+    m = fill_voids.fill(m, in_place=True)
+    return cc3d.dust(m, threshold=min_component, connectivity=26, in_place=True)
+
+
+def previous_components(mesh) -> np.ndarray:
+    """The previous commit's mesh components: face adjacency as a sparse product."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    f = mesh.faces
+    rows = np.repeat(np.arange(len(f)), 3)
+    graph = coo_matrix((np.ones(len(rows)), (rows, f.ravel())), shape=(len(f), len(mesh.vertices))).tocsr()
+    return connected_components(graph @ graph.T, directed=False)[1]
+
+
+def full_resolution(folder: Path, shape, spacing, args, size_gb: float):
+    """TIFF folder -> repaired 1 % mesh at full resolution, step by step, each step
+    beside the previous commit's route and the one-call reference; (undecimated
+    surface, repaired mesh)."""
+    from scipy import ndimage
+    from skimage.measure import marching_cubes
+
+    from scan2sim.mesh_pipeline.binarize import BinarizeOptions, binarize
+    from scan2sim.mesh_pipeline.clean import components, keep_components
+    from scan2sim.mesh_pipeline.decimate import decimate
+    from scan2sim.mesh_pipeline.mask_surface import mask_surface
+    from scan2sim.mesh_pipeline.repair import closed, repair
+    from scan2sim.mesh_pipeline.surface import marching_cubes_chunked, to_trimesh
+    from scan2sim.mesh_pipeline.volume import read_volume
+    warm_up()
+    total: list = []
+    with Peak() as p:
+        vol = read_volume(folder, spacing=spacing, progress=False)
+    report(f"read {shape[0]} TIFF slices", p, total=total)
+    data = vol.data
+    opts = BinarizeOptions(threshold=115, min_component=1000)
+    with Peak() as ours:
+        mask = binarize(data, opts)
+    if not args.no_baseline:
+        with Peak() as prev:
+            m = previous_binarize(data, 115, 1000)
+        assert np.array_equal(m, mask), "the compiled binarize differs from fill_voids + cc3d"
+        del m
+        report("  previous commit: fill_voids + cc3d.dust (masks asserted equal)", prev)
+        with Peak() as base:
+            m = ndimage.binary_fill_holes(data >= 115)
+            lab, _ = ndimage.label(m, np.ones((3, 3, 3)))
+            sizes = np.bincount(lab.ravel())
+            sizes[0] = 0
+            m = sizes[lab] >= 1000
+            del lab
+        print(f"  scipy's masks agree on {np.mean(m == mask) * 100:.4f} % of voxels", flush=True)
+        del m
+        report("binarize: threshold, fill enclosed cavities, drop dust (runs)", ours, base, total)
+    else:
+        report("binarize: threshold, fill enclosed cavities, drop dust (runs)", ours, total=total)
+    if args.signed_field:
+        signed_fields(data, mask)
+    del data, vol
+    with Peak() as ours:
+        v, f = mask_surface(mask, slabs=4 * args.workers, workers=args.workers, progress=False)
+    print(f"  {len(v)} vertices, {len(f)} faces, every edge on two faces and wound alike: "
+          f"{closed(v, f[:, ::-1])}", flush=True)
+    if not args.no_baseline:
+        with Peak() as prev:
+            vp, fp = marching_cubes_chunked(mask, 0.5, slabs=4 * args.workers, workers=args.workers, progress=False)
+        report("  previous commit: Lewiner in 8 slabs, 2 processes", prev)
+        del vp, fp
+        with Peak() as base:
+            field = np.where(mask, np.float32(0.5), np.float32(-0.5))
+            v1, f1, _, _ = marching_cubes(field, 0.0, method="lewiner")
+            del field
+        report("marching cubes on the mask (mask_surface, threads)", ours, base, total)
+        compare_vertices(v, f, v1, f1, spacing, args.error_samples)
+        del v1, f1
+    else:
+        report("marching cubes on the mask (mask_surface, threads)", ours, total=total)
+    if not args.no_vtk:
+        with Peak() as p:
+            vv, fv = marching_cubes_chunked(mask, 0.5, workers=args.workers, progress=False, backend="vtk")
+        report(f"  VTK flying edges on the uint8 mask, {args.workers} threads (vs ours)", ours, p)
+        print(f"  VTK: {len(vv)} vertices, {len(fv)} faces", flush=True)
+        del vv, fv
+    del mask
+    with Peak() as p:
+        mesh = keep_components(to_trimesh(v, f, spacing), keep=1)
+    report(f"clean ({len(f) / 1e6:.2f} M faces -> {len(mesh.faces) / 1e6:.2f} M)", p, total=total)
+    if not args.no_baseline:
+        with Peak() as prev:
+            old = previous_components(mesh)
+        with Peak() as now:
+            new = components(mesh)
+        assert len(np.unique(np.stack([old, new], 1), axis=0)) == len(np.unique(old)) == len(np.unique(new))
+        report("  components: union-find (vs previous commit's sparse product, same partition)", now, prev)
+    del v, f
+    with Peak() as p:
+        small = decimate(mesh, ratio=0.01, workers=args.workers)
+    report(f"decimate to 1 % in {args.workers} pieces ({len(small.faces)} faces)", p, total=total)
+    if not args.no_baseline:
+        with Peak() as prev:
+            one = decimate(mesh, ratio=0.01)
+        report("  previous commit: in one piece (vs pieces)", p, prev)
+        print_error("  in pieces against in one, each against the undecimated surface: pieces", mesh, small,
+                    spacing, args.error_samples)
+        print_error("  one piece", mesh, one, spacing, args.error_samples)
+        del one
+    with Peak() as p:
+        fixed = repair(small, "body")
+    report(f"repair (watertight {fixed.is_watertight})", p, total=total)
+    print_total("full resolution, TIFF folder -> repaired 1 % mesh", total, size_gb)
+    return mesh, fixed
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) every kernel once, outside the timed steps."""
+    from scan2sim.mesh_pipeline.binarize import BinarizeOptions, binarize
+    from scan2sim.mesh_pipeline.clean import components
+    from scan2sim.mesh_pipeline.mask_surface import mask_surface
+    from scan2sim.mesh_pipeline.surface import to_trimesh
+    t = time.perf_counter()
+    d = np.zeros((6, 6, 6), np.uint8)
+    d[1:5, 1:5, 1:5] = 200
+    m = binarize(d, BinarizeOptions(threshold=100, min_component=2))
+    v, f = mask_surface(m, progress=False)
+    components(to_trimesh(v, f, (1, 1, 1)))
+    print(f"kernels compiled or loaded in {time.perf_counter() - t:.2f} s (not timed below)", flush=True)
+
+
+def compare_vertices(v, f, v1, f1, spacing, samples: int) -> None:
+    """mask_surface against one Lewiner call: every vertex one of Lewiner's, how many
+    Lewiner adds, faces, volume and Hausdorff distance."""
+    from scipy.spatial import cKDTree
+
+    from scan2sim.mesh_pipeline.distance import sampled_distance
+    from scan2sim.mesh_pipeline.surface import to_trimesh
+    d, _ = cKDTree(v1).query(v, workers=-1)
+    extra = len(v1) - len(np.unique(np.round(v1, 4), axis=0)) + len(v1) - len(v)
+    a, b = to_trimesh(v1, f1, spacing), to_trimesh(v, f, spacing)
+    err = sampled_distance(a, b, samples)
+    print(f"  against Lewiner: every vertex a Lewiner vertex (max offset {d.max():.2g} voxel), Lewiner has "
+          f"{len(v1) - len(v)} more; faces {len(f)} vs {len(f1)}; volume ratio {b.volume / a.volume:.6f}; "
+          f"Hausdorff {err.hausdorff / min(spacing):.3f} voxel, mean {err.mean / min(spacing):.5f} voxel "
+          f"({samples} samples each way)", flush=True)
+    assert d.max() < 1e-4, "a mask_surface vertex that Lewiner does not have"
+    del extra
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--scale", type=float, default=1.0, help="per-axis scale of the 362x1048x1638 volume")
@@ -339,15 +490,6 @@ def main(argv=None) -> int:
     if args.repair:
         return repair_bench()
     import tifffile
-    from scipy import ndimage
-    from skimage.measure import marching_cubes
-
-    from scan2sim.mesh_pipeline.binarize import BinarizeOptions, binarize
-    from scan2sim.mesh_pipeline.clean import keep_components
-    from scan2sim.mesh_pipeline.decimate import decimate
-    from scan2sim.mesh_pipeline.repair import repair
-    from scan2sim.mesh_pipeline.surface import marching_cubes_chunked, to_trimesh
-    from scan2sim.mesh_pipeline.volume import read_volume
     if not args.no_vtk:
         import vtkmodules.vtkFiltersCore  # noqa: F401  (imported before timing: it takes ~0.5 s)
 
@@ -357,7 +499,6 @@ def main(argv=None) -> int:
           f"{args.workers} workers, {psutil.cpu_count()} CPUs", flush=True)
     data, spacing = fly_volume(shape)
     tmp = Path(tempfile.mkdtemp(prefix="bench_mesh_"))
-    total: list = []
     try:
         for z, img in enumerate(data):
             tifffile.imwrite(tmp / f"s{z:04d}.tif", img)
@@ -370,75 +511,8 @@ def main(argv=None) -> int:
             print_total(f"bin {args.bin}, TIFF folder -> repaired mesh", binned_total, size_gb)
             cli_run(tmp, spacing, args.bin, args.workers, size_gb)
         print("-- full resolution", flush=True)
-        with Peak() as p:
-            vol = read_volume(tmp, spacing=spacing, progress=False)
-        report(f"read {shape[0]} TIFF slices", p, total=total)
-        data = vol.data
-        opts = BinarizeOptions(threshold=115, min_component=1000)
-        with Peak() as ours:
-            mask = binarize(data, opts)
-        base = None
-        if not args.no_baseline:
-            with Peak() as base:
-                m = data >= 115
-                m = ndimage.binary_fill_holes(m)
-                lab, n = ndimage.label(m)
-                sizes = np.bincount(lab.ravel())
-                sizes[0] = 0
-                m = lab == int(np.argmax(sizes))
-                del lab
-            print(f"  masks agree on {np.mean(m == mask) * 100:.4f} % of voxels")
-            del m
-        report("binarize (fill_voids + cc3d)", ours, base, total)
-        if args.signed_field:
-            signed_fields(data, mask)
-        del data, vol
-        slabs = 4 * args.workers
-        with Peak() as ours:
-            # The bool mask at level 0.5, made float32 slab by slab in the workers: the same
-            # interpolation (t = 0.5) and cube cases as the +-0.5 field at 0, without a float
-            # copy of the whole volume.
-            v, f = marching_cubes_chunked(mask, 0.5, slabs=slabs, workers=args.workers, progress=False)
-        base = None
-        if not args.no_baseline:
-            with Peak() as base:
-                field = np.where(mask, np.float32(0.5), np.float32(-0.5))
-                v1, f1, _, _ = marching_cubes(field, 0.0, method="lewiner")
-            assert len(f1) == len(f) and len(v1) == len(v), "chunked surface differs from the one-call surface"
-            assert np.array_equal(np.unique(np.round(v1, 4), axis=0), np.unique(np.round(v, 4), axis=0)), \
-                "chunked vertices differ from the one-call vertices"
-        report(f"marching cubes on the mask, {slabs} slabs, {args.workers} processes", ours, base, total)
-        if not args.no_vtk:
-            if args.no_baseline:
-                field = np.where(mask, np.float32(0.5), np.float32(-0.5))
-            with Peak() as p:
-                vv, fv = marching_cubes_chunked(field, 0.0, workers=args.workers, progress=False, backend="vtk")
-            report(f"VTK flying edges, float field, {args.workers} threads", p, base)
-            if not args.no_baseline:
-                compare_surfaces("VTK vs Lewiner", v1, f1, vv, fv, spacing)
-            del vv, fv
-            del field
-            with Peak() as p:
-                vv, fv = marching_cubes_chunked(mask, 0.5, workers=args.workers, progress=False, backend="vtk")
-            report(f"VTK flying edges, uint8 mask, {args.workers} threads", p, base)
-            print(f"  same faces as on the float field: {len(fv)}", flush=True)
-            del vv, fv
-        elif not args.no_baseline:
-            del field
-        if not args.no_baseline:
-            del v1, f1
-        del mask
-        with Peak() as p:
-            mesh = keep_components(to_trimesh(v, f, spacing), keep=1)
-        report(f"clean ({len(f) / 1e6:.2f} M faces -> {len(mesh.faces) / 1e6:.2f} M)", p, total=total)
-        del v, f
-        with Peak() as p:
-            small = decimate(mesh, ratio=0.01)
-        report(f"decimate to 1 % ({len(small.faces)} faces)", p, total=total)
-        with Peak() as p:
-            fixed = repair(small, "body")
-        report(f"repair (watertight {fixed.is_watertight})", p, total=total)
-        print_total("full resolution, TIFF folder -> repaired 1 % mesh (Lewiner chain)", total, size_gb)
+        mesh, fixed = full_resolution(tmp, shape, spacing, args, size_gb)
+        cli_run(tmp, spacing, 1, args.workers, size_gb, ["--surface", "mask"])
         print("-- surface errors against the full-resolution undecimated surface (dense samples + cKDTree)",
               flush=True)
         print_error("full resolution 1 %", mesh, fixed, spacing, args.error_samples)

@@ -99,10 +99,20 @@ def binarize(data: np.ndarray, opts: BinarizeOptions = BinarizeOptions(), where:
     t1 = threshold_value(data, opts.threshold)
     tmap = threshold_map(data.shape, t1, opts.second_threshold, opts.second_box)
     mask = np.empty(data.shape, dtype=bool)
-    step = 64
-    for z0 in range(0, data.shape[0], step):
-        z1 = min(z0 + step, data.shape[0])
-        mask[z0:z1] = np.asarray(data[z0:z1]) >= tmap(z0, z1)
+
+    def slab(z0: int) -> None:
+        z1 = min(z0 + 16, data.shape[0])
+        np.greater_equal(np.asarray(data[z0:z1]), tmap(z0, z1), out=mask[z0:z1])
+
+    starts = range(0, data.shape[0], 16)
+    if isinstance(data, np.ndarray):
+        # numpy compares without the GIL; a lazy reader is read in order, on one thread.
+        from concurrent.futures import ThreadPoolExecutor
+        with ThreadPoolExecutor(2) as pool:
+            list(pool.map(slab, starts))
+    else:
+        for z0 in starts:
+            slab(z0)
     if not mask.any():
         lo, hi = float(np.min(data)), float(np.max(data))
         raise UserError(f"{where}: threshold {t1:g} keeps no voxel (values range {lo:g} to {hi:g}); "
@@ -113,36 +123,31 @@ def binarize(data: np.ndarray, opts: BinarizeOptions = BinarizeOptions(), where:
 
 
 def fill_holes(mask: np.ndarray, mode: str = "3d", max_voxels: float | None = None) -> np.ndarray:
-    """`mask` with its holes filled (in place where possible). `max_voxels`: only
-    cavities of at most this many voxels are filled (per cavity, 26-connected mask
-    around 6-connected background, as fill_voids sees them)."""
-    import cc3d
-    import fill_voids
+    """`mask` with its holes filled, in place. `max_voxels`: only cavities of at most
+    this many voxels are filled (per cavity, 6-connected background, as scipy's
+    binary_fill_holes sees it)."""
+    from . import runs
     mode = check_fill_mode(mode)
     if mode == "none":
         return mask
+    mask = np.ascontiguousarray(mask, dtype=bool)
+    if mode == "3d":
+        runs.fill_enclosed(mask, max_voxels)
+        return mask
     before = mask.copy() if max_voxels is not None else None
-    if mode == "slices":
-        for z in tqdm(range(mask.shape[0]), desc="fill holes (slices)", unit="slice", file=sys.stderr,
-                      disable=mask.shape[0] < 200):
-            # fill_voids on a 2-D slice equals scipy's binary_fill_holes (4-connected
-            # background) and is much faster.
-            if mask[z].any():
-                mask[z] = fill_voids.fill(mask[z])
-    mask = fill_voids.fill(mask, in_place=True)
+    runs.fill_enclosed(mask, planar=True)
+    runs.fill_enclosed(mask)
     if before is not None:
-        added = mask & ~before
-        if added.any():
-            cavities, n = cc3d.connected_components(added, connectivity=6, return_N=True)
-            sizes = np.bincount(cavities.ravel(), minlength=n + 1)
-            too_big = sizes > max_voxels
-            too_big[0] = False
-            mask[too_big[cavities]] = False
+        np.greater(mask, before, out=before)
+        added = runs.find_runs(before, True)
+        labels, n = runs.label_runs(added, 6)
+        too_big = runs.sizes(added, labels, n) > max_voxels
+        runs.paint(mask, added, too_big[labels], False)
     return mask
 
 
 def clean_mask(mask: np.ndarray, opts: BinarizeOptions, spacing=None) -> np.ndarray:
-    import cc3d
+    from . import runs
     if opts.closing > 0:
         r = opts.closing
         ball = np.linalg.norm(np.mgrid[-r:r + 1, -r:r + 1, -r:r + 1], axis=0) <= r
@@ -155,10 +160,11 @@ def clean_mask(mask: np.ndarray, opts: BinarizeOptions, spacing=None) -> np.ndar
             raise UserError("--fill-holes-max needs the voxel size; pass --voxel-size")
         max_voxels = opts.fill_holes_max / float(np.prod(spacing))
     mask = fill_holes(mask, opts.fill_holes, max_voxels)
+    mask = np.ascontiguousarray(mask, dtype=bool)
     if opts.keep_largest > 0:
-        mask = cc3d.largest_k(mask, k=opts.keep_largest, connectivity=26) > 0
+        runs.keep_largest(mask, opts.keep_largest, connectivity=26)
     if opts.min_component > 1:
-        mask = cc3d.dust(mask, threshold=opts.min_component, connectivity=26, in_place=True)
+        runs.remove_small(mask, opts.min_component, connectivity=26)
     if not mask.any():
         raise UserError(f"every component is smaller than {opts.min_component} voxels; lower --min-component")
     return mask.astype(bool, copy=False)

@@ -5,20 +5,13 @@ from __future__ import annotations
 
 import numpy as np
 import trimesh
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 
 
 def components(mesh: trimesh.Trimesh) -> np.ndarray:
     """Component id per face (faces sharing a vertex are connected; robust to the
     non-manifold edges Lewiner leaves on binary masks)."""
-    f = mesh.faces
-    n = len(mesh.vertices)
-    rows = np.repeat(np.arange(len(f)), 3)
-    graph = coo_matrix((np.ones(len(rows)), (rows, f.ravel())), shape=(len(f), n)).tocsr()
-    adjacency = graph @ graph.T
-    _, labels = connected_components(adjacency, directed=False)
-    return labels
+    from .union_find import face_components
+    return face_components(mesh.faces, len(mesh.vertices))
 
 
 def keep_components(mesh: trimesh.Trimesh, keep: int = 1, min_faces: int = 0,
@@ -33,6 +26,8 @@ def keep_components(mesh: trimesh.Trimesh, keep: int = 1, min_faces: int = 0,
     if keep > 0:
         order = order[:keep]
     order = [c for c in order if counts[c] >= min_faces and counts[c] >= min_fraction * counts.max()]
+    if len(order) == len(counts):
+        return mesh
     faces = mesh.faces[np.isin(labels, order)]
     out = trimesh.Trimesh(mesh.vertices, faces, process=False)
     out.remove_unreferenced_vertices()

@@ -72,6 +72,10 @@ def _mesh_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--bin", type=number(lo=1, hi=6, integer=True), default=1,
                    help="mesh N x N x N blocks of the thresholded scan, streamed slab by slab (2 to 6; default 1: "
                         "full resolution); one body part, no --labels, cuts or --symmetrize")
+    p.add_argument("--surface", choices=("grey", "mask"), default="grey",
+                   help="grey (default): the surface placed between voxels by their grey values; mask: the "
+                        "thresholded mask's own surface, on voxel-edge midpoints (no sub-voxel placement, "
+                        "several times faster at full resolution)")
     p.add_argument("--workers", type=number(lo=1, hi=256, integer=True), default=2, help="processes (default 2)")
     p.add_argument("--force", action="store_true", help="replace --out if it exists")
 
@@ -115,7 +119,7 @@ def _mesh_run(args) -> int:
         cuts=cuts, keep_components=args.keep_components, smooth=args.smooth,
         decimate_ratio=None if args.faces else args.decimate, decimate_faces=args.faces,
         density=1000.0 if args.density is None else args.density, calibration=calibration,
-        workers=max(1, args.workers), bin=args.bin)
+        workers=max(1, args.workers), bin=args.bin, surface=args.surface)
     summary = mesh_volume(args.input, args.out, opts, ROI.parse(args.slices, args.crop),
                           parse_voxel_size(args.voxel_size) if args.voxel_size else None,
                           "labels" if args.label_volume else None, force=args.force)

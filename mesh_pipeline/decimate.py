@@ -1,20 +1,95 @@
 """Decimation (fast-simplification, quadric) to a ratio or a face count (the surface
-error it causes: mesh_pipeline/distance.py)."""
+error it causes: mesh_pipeline/distance.py).
+
+A surface of millions of faces is decimated in pieces on several processes: it is
+cut into slabs along its longest axis, each slab is decimated with its cut edges
+held (fast-simplification's preserve_border), the slabs are joined again at those
+untouched vertices, and one last pass over the joined, much smaller surface
+reaches the face count and removes the seams' fine triangles."""
 
 from __future__ import annotations
 
 import numpy as np
 import trimesh
 
+PIECES_FROM = 1_000_000
+"""Faces from which a decimation with workers > 1 runs in pieces."""
+PIECE_SHARE = 1.5
+"""Each piece keeps this many times its share of the final face count, for the last pass to choose from."""
 
-def decimate(mesh: trimesh.Trimesh, ratio: float | None = None, faces: int | None = None) -> trimesh.Trimesh:
+_SHARED: dict = {}
+
+
+def decimate(mesh: trimesh.Trimesh, ratio: float | None = None, faces: int | None = None,
+             workers: int = 1) -> trimesh.Trimesh:
     """Keep `ratio` of the faces, or about `faces` faces. A mesh already small enough is returned as is."""
-    import fast_simplification
     n = len(mesh.faces)
     target = faces if faces is not None else int(round(n * (ratio if ratio is not None else 1.0)))
     if target >= n or n < 8:
         return mesh.copy()
-    reduction = 1.0 - max(target, 4) / n
-    v, f = fast_simplification.simplify(np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64),
-                                        target_reduction=reduction)
+    v, f = np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64)
+    if workers > 1 and n >= PIECES_FROM:
+        v, f = _in_pieces(v, f, target, workers)
+    v, f = _simplify(v, f, target)
     return trimesh.Trimesh(v, f, process=False)
+
+
+def _simplify(v: np.ndarray, f: np.ndarray, target: int, keep_border: bool = False):
+    import fast_simplification
+    if target >= len(f):
+        return v, f
+    return fast_simplification.simplify(v, f, target_reduction=1.0 - max(target, 4) / len(f),
+                                        preserve_border=keep_border)
+
+
+def _piece_job(k: int):
+    v, f, piece, target = (_SHARED[key] for key in ("v", "f", "piece", "target"))
+    mine = f[piece == k]
+    used = np.zeros(len(v), bool)
+    used[mine.ravel()] = True
+    return _simplify(v[used], (np.cumsum(used) - 1)[mine], target[k], keep_border=True)
+
+
+def _in_pieces(v: np.ndarray, f: np.ndarray, target: int, workers: int):
+    """The surface decimated slab by slab with the cuts held, joined again."""
+    from scan2sim.processes import worker_pool
+    axis = int(np.argmax(np.ptp(v, axis=0)))
+    centre = v[f, axis].mean(axis=1)
+    piece = np.searchsorted(np.quantile(centre, np.linspace(0, 1, workers + 1)[1:-1]), centre)
+    del centre
+    counts = np.bincount(piece, minlength=workers)
+    # Vertices on a cut belong to faces of two pieces: those are held and joined.
+    used = np.zeros((workers, len(v)), bool)
+    for k in range(workers):
+        used[k, f[piece == k].ravel()] = True
+    on_cut = used.sum(axis=0) > 1
+    cut = v[on_cut]
+    # A piece keeps its share and, beyond it, about two faces per held vertex: without
+    # them a narrow piece between two cuts would be squeezed far past its error.
+    shares = np.ceil(PIECE_SHARE * target * counts / len(f)).astype(int) + 2 * (used & on_cut).sum(axis=1)
+    del used
+    _SHARED.update(v=v, f=f, piece=piece, target=shares)
+    try:
+        with worker_pool(workers) as pool:
+            parts = list(pool.map(_piece_job, range(workers)))
+    finally:
+        _SHARED.clear()
+    verts = np.concatenate([p[0] for p in parts])
+    offsets = np.cumsum([0] + [len(p[0]) for p in parts])
+    faces = np.concatenate([p[1] + o for p, o in zip(parts, offsets[:-1])])
+    return _join(verts, faces, cut)
+
+
+def _join(verts: np.ndarray, faces: np.ndarray, cut: np.ndarray):
+    """Merge the copies of the held cut vertices (equal coordinates, bit for bit)."""
+    key = np.ascontiguousarray(verts).view(np.dtype((np.void, 24))).ravel()
+    on_cut = np.isin(key, np.ascontiguousarray(cut).view(np.dtype((np.void, 24))).ravel())
+    idx = np.nonzero(on_cut)[0]
+    remap = np.arange(len(verts))
+    if len(idx):
+        _, first, inverse = np.unique(key[idx], return_index=True, return_inverse=True)
+        remap[idx] = idx[first][inverse.ravel()]
+    faces = remap[faces]
+    used = np.zeros(len(verts), bool)
+    used[faces.ravel()] = True
+    return verts[used], (np.cumsum(used) - 1)[faces]

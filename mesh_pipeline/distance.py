@@ -22,22 +22,47 @@ class SurfaceError:
     """Mean distance (m), samples both ways."""
 
 
-def _one_way(a: trimesh.Trimesh, b: trimesh.Trimesh, samples: int, seed: int, k: int, batch: int,
-             vertices: bool = False) -> np.ndarray:
-    from scipy.spatial import cKDTree
-    pts = trimesh.sample.sample_surface(a, samples, seed=seed)[0]
+def area_samples(mesh: trimesh.Trimesh, count: int, seed: int = 0) -> np.ndarray:
+    """`count` points uniform over the surface's area (faces picked by area, points
+    uniform in the triangle), without trimesh's cached per-face arrays."""
+    v, f = np.asarray(mesh.vertices, float), np.asarray(mesh.faces)
+    rng = np.random.default_rng(seed)
+    v0 = v[f[:, 0]]
+    e1, e2 = v[f[:, 1]] - v0, v[f[:, 2]] - v0
+    cumulative = np.cumsum(np.linalg.norm(np.cross(e1, e2), axis=1))
+    pick = np.minimum(np.searchsorted(cumulative, rng.random(count) * cumulative[-1], side="right"), len(f) - 1)
+    u, w = rng.random((2, count))
+    # Points of the parallelogram's far half fold back into the triangle.
+    out = u + w > 1
+    u[out], w[out] = 1 - u[out], 1 - w[out]
+    return v0[pick] + u[:, None] * e1[pick] + w[:, None] * e2[pick]
+
+
+def _points(a: trimesh.Trimesh, samples: int, seed: int, vertices: bool) -> np.ndarray:
+    pts = area_samples(a, samples, seed)
     if vertices:
         pick = np.random.default_rng(seed).choice(len(a.vertices), min(samples, len(a.vertices)), replace=False)
         pts = np.concatenate([np.asarray(a.vertices)[pick], pts])
-    tri = np.asarray(b.triangles)
-    k = min(k, len(tri))
-    _, near = cKDTree(tri.mean(axis=1)).query(pts, k=k, workers=-1)
+    return pts
+
+
+def _one_way(a: trimesh.Trimesh, b: trimesh.Trimesh, samples: int, seed: int, k: int, batch: int,
+             vertices: bool = False) -> np.ndarray:
+    from scipy.spatial import cKDTree
+    pts = _points(a, samples, seed, vertices)
+    v, f = np.asarray(b.vertices, float), np.asarray(b.faces)
+    centroids = (v[f[:, 0]] + v[f[:, 1]] + v[f[:, 2]]) / 3.0
+    k = min(k, len(f))
+    # An unbalanced tree builds about 3 x faster on a multi-million-face surface and queries as fast.
+    tree = cKDTree(centroids, balanced_tree=False, compact_nodes=False)
+    del centroids
+    _, near = tree.query(pts, k=k, workers=-1)
     near = near.reshape(len(pts), k)
     out = np.empty(len(pts))
     for s in range(0, len(pts), batch):
         idx = near[s:s + batch]
         p = np.repeat(pts[s:s + batch], k, axis=0)
-        closest = trimesh.triangles.closest_point(tri[idx.ravel()], p)
+        closest = trimesh.triangles.closest_point(v[f[idx.ravel()]], p)
         out[s:s + batch] = np.linalg.norm(closest - p, axis=1).reshape(-1, k).min(axis=1)
     return out
 
@@ -52,9 +77,7 @@ def sampled_distance(a: trimesh.Trimesh, b: trimesh.Trimesh, samples: int = 100_
 
 
 def _exact_one_way(a: trimesh.Trimesh, b: trimesh.Trimesh, samples: int, seed: int) -> np.ndarray:
-    pts = np.concatenate([a.vertices[np.random.default_rng(seed).choice(len(a.vertices), min(samples, len(a.vertices)), replace=False)],
-                          trimesh.sample.sample_surface(a, samples, seed=seed)[0]])
-    _, dist, _ = trimesh.proximity.closest_point(b, pts)
+    _, dist, _ = trimesh.proximity.closest_point(b, _points(a, samples, seed, True))
     return dist
 
 

@@ -56,6 +56,12 @@ class MeshOptions:
     error_samples: int = 500
     bin: int = 1
     """Mesh N x N x N blocks of the thresholded scan (the binned route, streamed); 1 = full resolution."""
+    surface: str = "grey"
+    """'grey': sub-voxel surface from the grey values where they agree with the mask;
+    'mask': the mask's own surface (mask_surface: compiled, vertices at voxel-edge midpoints)."""
+
+
+SURFACES = ("grey", "mask")
 
 
 @dataclass
@@ -88,6 +94,8 @@ class Summary:
     fill_holes: str = "3d"
     fill_holes_max_m3: float | None = None
     density_calibration: dict | None = None
+    surface: str = "grey"
+    """How the surface was placed: 'grey' (sub-voxel, from the grey values) or 'mask'."""
 
     def to_json(self) -> str:
         return json.dumps(asdict(self), indent=1) + "\n"
@@ -169,6 +177,19 @@ def _check_binned(vol: Volume, opts: MeshOptions) -> None:
                         f"{', '.join(unsupported)}; drop --bin (full resolution) or those options")
 
 
+def check_surface(opts: MeshOptions) -> None:
+    if opts.surface not in SURFACES:
+        raise UserError(f"--surface {opts.surface!r} is unknown; use one of {', '.join(SURFACES)}")
+    if opts.surface != "mask":
+        return
+    if opts.bin > 1:
+        raise UserError(f"--bin {opts.bin} meshes the block counts, not the mask, and cannot be combined with "
+                        "--surface mask; drop one of them")
+    if opts.symmetrize:
+        raise UserError("--symmetrize mirrors the grey-value field and cannot be combined with --surface mask; "
+                        "drop one of them")
+
+
 def _check_calibration(vol: Volume, opts: MeshOptions) -> None:
     unsupported = [what for what, used in (("a label volume as input (it has no grey values)", vol.kind == "labels"),
                                            (f"--bin {opts.bin}", opts.bin > 1),
@@ -184,6 +205,8 @@ def surfaces_from_volume(vol: Volume, opts: MeshOptions, roi: ROI = ROI(), progr
     cal = opts.calibration
     if cal is not None:
         _check_calibration(vol, opts)
+    check_surface(opts)
+    on_mask = opts.surface == "mask"
     if binned.check_bin(opts.bin) > 1:
         _check_binned(vol, opts)
         mesh, t = binned.binned_surface(vol.data, vol.spacing, opts.bin, opts.binarize, opts.slabs, opts.workers,
@@ -195,7 +218,7 @@ def surfaces_from_volume(vol: Volume, opts: MeshOptions, roi: ROI = ROI(), progr
         mask = labels > 0
         if not mask.any():
             raise UserError(f"{vol.source}: the label volume holds no segment (all zero)")
-        field = surface.mask_field(mask)
+        field = None if on_mask else surface.mask_field(mask)
         t = None
     else:
         t = threshold_value(vol.data, opts.binarize.threshold)
@@ -203,6 +226,11 @@ def surfaces_from_volume(vol: Volume, opts: MeshOptions, roi: ROI = ROI(), progr
         mask = binarize(vol.data, bopts, where=vol.source, spacing=vol.spacing)
         tmap = threshold_map(vol.data.shape, t, bopts.second_threshold, bopts.second_box)
         labels, names = _labels_for(vol, opts, roi)
+        if labels is None and not (opts.cuts or opts.symmetrize) and on_mask:
+            from .mask_surface import mask_surface
+            v, f = mask_surface(mask, max(opts.slabs, 2 * opts.workers), opts.workers, progress, closed=True)
+            inertials = {} if cal is None else part_inertials(vol.data, mask, None, {}, vol.spacing, cal)
+            return {"body": surface.to_trimesh(v, f, vol.spacing)}, {"body": None}, t, inertials
         if labels is None and not (opts.cuts or opts.symmetrize):
             # Slabs of about 24 planes: each worker holds only its slab's field and Lewiner's
             # own arrays, so peak memory follows the slab, not the scan (docs/performance.md).
@@ -211,7 +239,7 @@ def surfaces_from_volume(vol: Volume, opts: MeshOptions, roi: ROI = ROI(), progr
                                                   slabs, opts.workers, progress)
             inertials = {} if cal is None else part_inertials(vol.data, mask, None, {}, vol.spacing, cal)
             return {"body": surface.to_trimesh(v, f, vol.spacing, (-1, -1, -1))}, {"body": None}, t, inertials
-        field = surface.signed_field(vol.data, mask, tmap)
+        field = None if on_mask else surface.signed_field(vol.data, mask, tmap)
         if labels is None:
             labels, names = mask.astype(np.int32), {1: "body"}
     if opts.cuts:
@@ -219,24 +247,27 @@ def surfaces_from_volume(vol: Volume, opts: MeshOptions, roi: ROI = ROI(), progr
     if opts.symmetrize:
         field, labels, names = symmetrize(field, labels, names, opts.sagittal_centre, opts.symmetrize)
         names = {k: v for k, v in names.items() if k in set(np.unique(labels).tolist())}
-    if vol.kind == "labels":
+    if vol.kind == "labels" or on_mask:
         near = np.where(mask, labels, 0)
     else:
         near = surface.nearest_labels(labels, mask)
-    meshes = surface.part_surfaces(field, near, names, vol.spacing, opts.workers, progress)
+    meshes = surface.part_surfaces(field, near, names, vol.spacing, opts.workers, progress,
+                                   "mask" if on_mask else "lewiner")
     inertials = {} if cal is None else part_inertials(vol.data, mask, near, names, vol.spacing, cal)
     return meshes, {v: k for k, v in names.items()}, t, inertials
 
 
-def finish_part(name: str, mesh: trimesh.Trimesh, opts: MeshOptions) -> tuple[trimesh.Trimesh, float, float, int]:
-    """clean -> smooth -> decimate -> repair; returns the part, its surface error and faces before."""
+def finish_part(name: str, mesh: trimesh.Trimesh, opts: MeshOptions,
+                workers: int = 1) -> tuple[trimesh.Trimesh, float, float, int]:
+    """clean -> smooth -> decimate (on `workers` processes) -> repair; returns the part,
+    its surface error and faces before."""
     mesh = keep_components(mesh, keep=opts.keep_components)
     before = len(mesh.faces)
     if opts.smooth > 0:
         mesh = taubin_smooth(mesh, opts.smooth)
     reference = mesh
     if opts.decimate_ratio is not None or opts.decimate_faces is not None:
-        mesh = decimate(mesh, opts.decimate_ratio, opts.decimate_faces)
+        mesh = decimate(mesh, opts.decimate_ratio, opts.decimate_faces, workers)
     mesh = repair(mesh, name)
     # Not trimesh's closest point, which is many times slower on a full-resolution
     # reference; this is exact to rounding on the same kind of samples (vertices and area).
@@ -258,7 +289,11 @@ def finish_parts(meshes: dict[str, trimesh.Trimesh], opts: MeshOptions, progress
                    disable=not progress)
         order = sorted(meshes, key=lambda n: -len(meshes[n].faces))
         with contextlib.ExitStack() as stack:
-            if opts.workers <= 1:
+            if len(order) == 1:
+                # One part (the one-body route): its decimation uses the workers instead.
+                m, h, e, before = finish_part(order[0], meshes[order[0]], opts, opts.workers)
+                results = iter([(order[0], m.vertices, m.faces, h, e, before)])
+            elif opts.workers <= 1:
                 results = map(_finish_job, order)
             else:
                 results = stack.enter_context(worker_pool(opts.workers)).map(_finish_job, order)
@@ -275,18 +310,21 @@ def mesh_volume(input_path: str | Path, out: str | Path, opts: MeshOptions = Mes
                 spacing=None, kind: str | None = None, force: bool = False, progress: bool = True) -> Summary:
     """Run the whole chain and write `out`/NAME.stl + summary.json (all or nothing)."""
     inputs = [input_path, opts.labels, opts.names, opts.calibration.source if opts.calibration else None]
+    check_surface(opts)
     out = check_output(out, "parts", inputs, force)
     vol = read_volume(input_path, roi, spacing=spacing, kind=kind, progress=progress, lazy=opts.bin > 1)
     meshes, ids, t, inertials = surfaces_from_volume(vol, opts, roi, progress)
+    spacing, shape = list(vol.spacing), list(vol.data.shape)
+    del vol  # the scan is not needed past its surfaces: its memory goes before decimation
     if opts.bin > 1 and opts.decimate_ratio is not None:
         # A binned surface has about 1/N^2 of the full-resolution faces: the ratio stays one of those.
         opts = replace(opts, decimate_ratio=min(1.0, opts.decimate_ratio * opts.bin ** 2))
     done = finish_parts(meshes, opts, progress)
     cal = opts.calibration
-    summary = Summary(str(input_path), list(vol.spacing), list(vol.data.shape), None if cal else opts.density, t,
+    summary = Summary(str(input_path), spacing, shape, None if cal else opts.density, t,
                       fill_holes=check_fill_mode(opts.binarize.fill_holes),
                       fill_holes_max_m3=opts.binarize.fill_holes_max,
-                      density_calibration=cal.to_json() if cal else None)
+                      density_calibration=cal.to_json() if cal else None, surface=opts.surface)
     stems = unique_stems(done)
     with output_dir(out, "parts", inputs, force) as stage:
         for name, (mesh, h, e, before) in done.items():

@@ -60,8 +60,14 @@ def closed(verts: np.ndarray, faces: np.ndarray) -> bool:
 
 
 def signed_volume(verts: np.ndarray, faces: np.ndarray) -> float:
-    tri = np.asarray(verts)[np.asarray(faces)]
-    return float(np.einsum("ij,ij->", tri[:, 0], np.cross(tri[:, 1], tri[:, 2]))) / 6.0
+    """Volume enclosed by the faces (positive for outward winding), summed in blocks
+    so a surface of millions of faces needs no triangle array of its own size."""
+    verts, faces = np.asarray(verts), np.asarray(faces)
+    total = 0.0
+    for k in range(0, len(faces), 1 << 19):
+        tri = verts[faces[k:k + (1 << 19)]]
+        total += float(np.einsum("ij,ij->", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])))
+    return total / 6.0
 
 
 def _distinct_in_float32(verts: np.ndarray) -> bool:

@@ -29,7 +29,8 @@ def _pool(workers: int):
     return worker_pool(workers, "fork")
 
 
-BACKENDS = ("lewiner", "vtk")
+BACKENDS = ("lewiner", "vtk", "mask")
+"""mask: mesh_pipeline.mask_surface on the mask itself (part surfaces without a field only)."""
 
 
 def _check_backend(backend: str) -> None:
@@ -154,11 +155,13 @@ def marching_cubes_chunked(field: np.ndarray, level: float, slabs: int = 2, work
 def to_trimesh(verts: np.ndarray, faces: np.ndarray, spacing, offset=(0, 0, 0)) -> trimesh.Trimesh:
     """Voxel-index (z, y, x) vertices -> a mesh in metres (x, y, z), outward normals.
     Reversing the axes mirrors the surface, so the winding is reversed too."""
+    from .repair import signed_volume
     xyz = (verts + np.asarray(offset, float))[:, ::-1] * np.asarray(spacing, float)[::-1]
-    mesh = trimesh.Trimesh(xyz, faces[:, ::-1], process=False)
-    if len(mesh.faces) and mesh.volume < 0:
-        mesh.invert()
-    return mesh
+    faces = np.ascontiguousarray(faces[:, ::-1])
+    # Not trimesh's volume: its mass properties cost seconds and gigabytes on a full-resolution surface.
+    if len(faces) and signed_volume(xyz, faces) < 0:
+        faces = np.ascontiguousarray(faces[:, ::-1])
+    return trimesh.Trimesh(xyz, faces, process=False)
 
 
 def signed_field(data: np.ndarray, mask: np.ndarray, threshold) -> np.ndarray:
@@ -199,6 +202,10 @@ def _part_job(name: str, ids: list[int], box: tuple[slice, slice, slice]):
     from .labels import member_mask
     field, lab = _SHARED["field"], _SHARED["labels"]
     mine = member_mask(lab[box], ids)
+    if _SHARED.get("backend") == "mask":
+        from .mask_surface import mask_surface
+        verts, faces = mask_surface(mine, slabs=1, workers=1, progress=False, closed=True)
+        return name, verts + np.array([s.start for s in box], float), faces
     if field is None:
         fk = np.where(mine, np.float32(0.5), np.float32(-0.5))
     else:
@@ -235,6 +242,8 @@ def part_surfaces(field: np.ndarray | None, labels: np.ndarray, names: dict[int,
                     for d, n in enumerate(labels.shape))
         jobs.append((name, ids, box))
     _check_backend(backend)
+    if backend == "mask" and field is not None:
+        raise ValueError("the mask backend meshes the labels themselves: pass field=None")
     _SHARED.update(field=field, labels=labels, backend=backend)
     out: dict[str, trimesh.Trimesh] = {}
     try:

@@ -39,7 +39,7 @@ EXTRAS = {"sample": "mesh", "mesh": "mesh", "build": "mesh", "simulate": "sim", 
 # import-time guards would otherwise swallow it. convert and validate never mesh, so
 # they skip trimesh's import (a second or more).
 HEAVY = {verb: ("trimesh", "scipy.ndimage") for verb in ("sample", "mesh", "build", "simulate", "sweep", "demo")}
-HEAVY["mesh"] += ("skimage.measure", "fill_voids", "cc3d", "pymeshfix", "fast_simplification")
+HEAVY["mesh"] += ("skimage.measure", "numba", "pymeshfix", "fast_simplification")
 
 
 def _module_commands(verb: str):

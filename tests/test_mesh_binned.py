@@ -210,8 +210,8 @@ def test_per_slice_hole_filling_equals_scipy(sample):
 def test_sampled_distance_equals_trimesh_closest_point():
     a = trimesh.creation.icosphere(4)
     b = trimesh.creation.box((1.5, 1.5, 1.5))
-    from scan2sim.mesh_pipeline.distance import _one_way
-    pts = trimesh.sample.sample_surface(a, 3000, seed=0)[0]
+    from scan2sim.mesh_pipeline.distance import _one_way, area_samples
+    pts = area_samples(a, 3000, seed=0)
     _, expected, _ = trimesh.proximity.closest_point(b, pts)
     assert np.allclose(_one_way(a, b, 3000, 0, 16, 1000), expected, atol=1e-9)
     err = sampled_distance(a, a.copy(), 2000)

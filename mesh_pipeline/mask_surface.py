@@ -1,0 +1,343 @@
+"""Marching cubes on a binary mask (compiled with numba): one watertight,
+edge-manifold, consistently wound surface, in z slabs on threads.
+
+On a mask every surface vertex is the midpoint of a cube edge whose two voxels
+differ, which is where Lewiner's marching cubes at level 0.5 puts it too, so
+the two share their vertices. The triangles come from a case table built here
+from one rule on every cube face: where a face has two inside corners on a
+diagonal, the inside is joined across it (the body is seen 18-connected). Two
+cubes sharing a face then always cut it alike, so the surface has no cracks and
+every edge has exactly two faces; Lewiner's table, which decides ambiguous faces
+by a saddle value that a mask leaves at a tie, puts a few vertices inside
+ambiguous cubes and leaves a few edges with four faces (docs/mesh-pipeline.md).
+
+Vertices are (z, y, x) in voxel units, as scikit-image gives them; faces wind as
+scikit-image's do (surface.to_trimesh turns both into metres and outward normals)."""
+
+from __future__ import annotations
+
+import itertools
+import sys
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+from numba import njit
+
+from scan2sim.progress import tqdm
+
+_BIT = (4, 2, 1)
+"""Corner k of a cube sits at (k >> 2 & 1, k >> 1 & 1, k & 1) in (z, y, x); axis a flips bit _BIT[a]."""
+
+
+def _corner(k: int) -> np.ndarray:
+    return np.array([k >> 2 & 1, k >> 1 & 1, k & 1], float)
+
+
+def _edges() -> list[tuple[int, int]]:
+    """The 12 cube edges as (lower corner, axis)."""
+    return [(k, a) for k in range(8) for a in range(3) if not k & _BIT[a]]
+
+
+def _case_table() -> tuple[np.ndarray, np.ndarray]:
+    """(triangles as edge indices, (256, 12, 3) padded with -1; triangle count per case)."""
+    edges = _edges()
+    edge_of = {}
+    for e, (k, a) in enumerate(edges):
+        edge_of[frozenset((k, k | _BIT[a]))] = e
+    mid = [(_corner(k) + _corner(k | _BIT[a])) / 2 for k, a in edges]
+    faces = []
+    for d, s in itertools.product(range(3), (0, 1)):
+        u, v = [a for a in range(3) if a != d]
+        ring = []
+        for bu, bv in ((0, 0), (1, 0), (1, 1), (0, 1)):
+            k = (_BIT[d] if s else 0) | (_BIT[u] if bu else 0) | (_BIT[v] if bv else 0)
+            ring.append(k)
+        normal = np.zeros(3)
+        normal[d] = 1.0 if s else -1.0
+        faces.append((ring, normal))
+    face_edges = [{edge_of[frozenset((r[i], r[(i + 1) % 4]))] for i in range(4)} for r, _ in faces]
+    table = np.full((256, 12, 3), -1, np.int8)
+    count = np.zeros(256, np.int8)
+    for case in range(256):
+        inside = [bool(case >> k & 1) for k in range(8)]
+        following = {}
+        for ring, normal in faces:
+            f = [inside[k] for k in ring]
+            cross = [i for i in range(4) if f[i] != f[(i + 1) % 4]]
+            side_edge = [edge_of[frozenset((ring[i], ring[(i + 1) % 4]))] for i in range(4)]
+            if len(cross) == 2:
+                segments = [(side_edge[cross[0]], side_edge[cross[1]], ring[(cross[0] + 1) % 4])]
+            elif len(cross) == 4:
+                # Two inside corners on a diagonal: cut off each outside corner.
+                segments = [(side_edge[(j - 1) % 4], side_edge[j], ring[j]) for j in range(4) if not f[j]]
+            else:
+                segments = []
+            for p, q, corner in segments:
+                # Orient so the inside lies on the left, seen from outside the cube: the
+                # neighbour sharing this face sees it from the other side and runs it backwards.
+                left = np.dot(np.cross(mid[q] - mid[p], _corner(corner) - mid[p]), normal) > 0
+                if left != inside[corner]:
+                    p, q = q, p
+                following[p] = q
+        seen: set[int] = set()
+        tris = []
+        for start in sorted(following):
+            if start in seen:
+                continue
+            loop = [start]
+            while following[loop[-1]] != start:
+                loop.append(following[loop[-1]])
+            seen.update(loop)
+            tris += _triangulate(loop, face_edges)
+        count[case] = len(tris)
+        if tris:
+            table[case, :len(tris)] = tris
+    return table, count
+
+
+def _triangulate(loop: list[int], face_edges: list[set[int]]) -> list[tuple[int, int, int]]:
+    """Triangles over a loop of edge indices whose inner edges never join two cube
+    edges of one face: such an edge would lie on the face, where the neighbouring
+    cube may draw it too (four faces on one edge)."""
+    n = len(loop)
+
+    def allowed(i: int, j: int) -> bool:
+        if (j - i) % n in (1, n - 1):
+            return True
+        return not any(loop[i] in s and loop[j] in s for s in face_edges)
+
+    memo: dict[tuple[int, int], list | None] = {}
+
+    def solve(i: int, j: int):
+        if j - i < 2:
+            return []
+        if (i, j) not in memo:
+            memo[i, j] = None
+            for k in range(i + 1, j):
+                if allowed(i, k) and allowed(k, j):
+                    a, b = solve(i, k), solve(k, j)
+                    if a is not None and b is not None:
+                        memo[i, j] = a + b + [(loop[i], loop[k], loop[j])]
+                        break
+        return memo[i, j]
+
+    tris = solve(0, n - 1)
+    if tris is None:
+        raise RuntimeError(f"no face-free triangulation of loop {loop}")
+    # Wind each triangle as the loop runs (i < k < j along it).
+    return tris
+
+
+TABLE, COUNT = _case_table()
+_EDGES = np.array(_edges(), np.int64)
+
+
+@njit(cache=True, nogil=True)
+def _grow(a):
+    out = np.empty((a.shape[0] * 2, a.shape[1]), a.dtype)
+    out[:a.shape[0]] = a
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _bound(x0, x1, k):
+    """Boundary k of a row's runs: run k // 2 starts (k even) or ends (k odd) there."""
+    return x0[k >> 1] if k & 1 == 0 else x1[k >> 1]
+
+
+@njit(cache=True, nogil=True)
+def _xor(x0, x1, a0, a1, b0, b1, out):
+    """Intervals [s, e) where row A (runs a0..a1-1) and row B differ, into out; their count."""
+    ia, ea, ib, eb = 2 * a0, 2 * a1, 2 * b0, 2 * b1
+    sa, sb, n, start = 0, 0, 0, 0
+    big = 1 << 30
+    while ia < ea or ib < eb:
+        pa = _bound(x0, x1, ia) if ia < ea else big
+        pb = _bound(x0, x1, ib) if ib < eb else big
+        p = min(pa, pb)
+        before = sa ^ sb
+        if pa == p:
+            sa ^= 1
+            ia += 1
+        if pb == p:
+            sb ^= 1
+            ib += 1
+        after = sa ^ sb
+        if after and not before:
+            start = p
+        elif before and not after:
+            out[n, 0], out[n, 1] = start, p
+            n += 1
+    return n
+
+
+@njit(cache=True, nogil=True)
+def _row(offsets, z, y, nz, ny):
+    """Run range of row (z, y); empty outside the volume."""
+    if z < 0 or z >= nz or y < 0 or y >= ny:
+        return 0, 0
+    r = z * ny + y
+    return offsets[r], offsets[r + 1]
+
+
+@njit(cache=True, nogil=True)
+def _add(verts, nv, z, y, x):
+    if nv == verts.shape[0]:
+        verts = _grow(verts)
+    verts[nv, 0], verts[nv, 1], verts[nv, 2] = z, y, x
+    return verts, nv + 1
+
+
+@njit(cache=True, nogil=True)
+def _plane(offsets, x0, x1, z, nz, ny, nx, sh, X, Y, verts, nv, zrel, buf):
+    """Vertices on the x and y edges of plane z whose voxels differ; ids into X and Y
+    (indices shifted by sh, 1 where the volume is closed by a virtual border)."""
+    if z < 0 or z >= nz:
+        return verts, nv
+    for y in range(ny):
+        a0, a1 = _row(offsets, z, y, nz, ny)
+        for k in range(a0, a1):
+            if x0[k] > 0 or sh:
+                X[y + sh, x0[k] - 1 + sh] = nv
+                verts, nv = _add(verts, nv, zrel, y, x0[k] - 0.5)
+            if x1[k] < nx or sh:
+                X[y + sh, x1[k] - 1 + sh] = nv
+                verts, nv = _add(verts, nv, zrel, y, x1[k] - 0.5)
+    for y in range(-sh, ny - 1 + sh):
+        a0, a1 = _row(offsets, z, y, nz, ny)
+        b0, b1 = _row(offsets, z, y + 1, nz, ny)
+        m = _xor(x0, x1, a0, a1, b0, b1, buf)
+        for i in range(m):
+            for x in range(buf[i, 0], buf[i, 1]):
+                Y[y + sh, x + sh] = nv
+                verts, nv = _add(verts, nv, zrel, y + 0.5, x)
+    return verts, nv
+
+
+@njit(cache=True, nogil=True)
+def _cube_row(x0, x1, rows, nx, sh, spread, cubes):
+    """The cubes of one cube row that the surface crosses, with their cases, into
+    cubes (x, case); their count. Rows 0..3 (run ranges) are (z, y), (z, y + 1),
+    (z + 1, y), (z + 1, y + 1); between run boundaries the four rows are constant."""
+    idx = np.empty(4, np.int64)
+    end = np.empty(4, np.int64)
+    for r in range(4):
+        idx[r], end[r] = 2 * rows[r, 0], 2 * rows[r, 1]
+    big = 1 << 30
+    lo_x, hi_x = -sh, nx - 2 + sh
+    bits, prev, n = 0, -sh, 0
+    while True:
+        p = big
+        for r in range(4):
+            if idx[r] < end[r]:
+                p = min(p, _bound(x0, x1, idx[r]))
+        if p == big:
+            break
+        before = bits
+        for r in range(4):
+            if idx[r] < end[r] and _bound(x0, x1, idx[r]) == p:
+                bits ^= 1 << r
+                idx[r] += 1
+        if 0 < before < 15:
+            same = spread[before] | spread[before] << 1
+            for x in range(max(prev, lo_x), min(p - 1, hi_x + 1)):
+                cubes[n, 0], cubes[n, 1] = x, same
+                n += 1
+        if lo_x <= p - 1 <= hi_x:
+            cubes[n, 0], cubes[n, 1] = p - 1, spread[before] | spread[bits] << 1
+            n += 1
+        prev = p
+    return n
+
+
+@njit(cache=True, nogil=True)
+def _slab(offsets, x0, x1, shape, closed, z0, z1, table, count, edges, spread):
+    """Surface of the cubes between planes z0 and z1 (vertex z relative to z0)."""
+    nz, ny, nx = shape
+    sh = 1 if closed else 0
+    X = np.empty((2, ny + 1, nx + 1), np.int32)
+    Y = np.empty((2, ny + 1, nx + 1), np.int32)
+    Z = np.empty((ny + 1, nx + 1), np.int32)
+    buf = np.empty((nx + 2, 2), np.int64)
+    cubes = np.empty((nx + 2, 2), np.int64)
+    rows = np.empty((4, 2), np.int64)
+    verts = np.empty((1 << 16, 3), np.float32)
+    faces = np.empty((1 << 17, 3), np.int32)
+    nv, nf = 0, 0
+    verts, nv = _plane(offsets, x0, x1, z0, nz, ny, nx, sh, X[0], Y[0], verts, nv, 0.0, buf)
+    p = 0
+    ids = np.empty(12, np.int32)
+    for z in range(z0, z1):
+        q = 1 - p
+        verts, nv = _plane(offsets, x0, x1, z + 1, nz, ny, nx, sh, X[q], Y[q], verts, nv, z + 1.0 - z0, buf)
+        for y in range(ny):
+            a0, a1 = _row(offsets, z, y, nz, ny)
+            b0, b1 = _row(offsets, z + 1, y, nz, ny)
+            m = _xor(x0, x1, a0, a1, b0, b1, buf)
+            for i in range(m):
+                for x in range(buf[i, 0], buf[i, 1]):
+                    Z[y + sh, x + sh] = nv
+                    verts, nv = _add(verts, nv, z + 0.5 - z0, y, x)
+        for y in range(-sh, ny - 1 + sh):
+            rows[0, 0], rows[0, 1] = _row(offsets, z, y, nz, ny)
+            rows[1, 0], rows[1, 1] = _row(offsets, z, y + 1, nz, ny)
+            rows[2, 0], rows[2, 1] = _row(offsets, z + 1, y, nz, ny)
+            rows[3, 0], rows[3, 1] = _row(offsets, z + 1, y + 1, nz, ny)
+            m = _cube_row(x0, x1, rows, nx, sh, spread, cubes)
+            for i in range(m):
+                x, case = cubes[i, 0], cubes[i, 1]
+                n = count[case]
+                for e in range(12):
+                    k, axis = edges[e, 0], edges[e, 1]
+                    dz, dy, dx = k >> 2 & 1, k >> 1 & 1, k & 1
+                    if axis == 2:
+                        ids[e] = X[p if dz == 0 else q, y + dy + sh, x + sh]
+                    elif axis == 1:
+                        ids[e] = Y[p if dz == 0 else q, y + sh, x + dx + sh]
+                    else:
+                        ids[e] = Z[y + dy + sh, x + dx + sh]
+                for t in range(n):
+                    if nf == faces.shape[0]:
+                        faces = _grow(faces)
+                    faces[nf, 0] = ids[table[case, t, 0]]
+                    faces[nf, 1] = ids[table[case, t, 1]]
+                    faces[nf, 2] = ids[table[case, t, 2]]
+                    nf += 1
+        p = q
+    return verts[:nv].copy(), faces[:nf].copy()
+
+
+_SPREAD = np.array([sum(((b >> r) & 1) << (2 * r) for r in range(4)) for b in range(16)], np.int64)
+"""Row bits (z, y), (z, y + 1), (z + 1, y), (z + 1, y + 1) at x as the cube's corner bits at dx = 0."""
+
+
+def _slab_surface(runs, closed: bool, z0: int, z1: int) -> tuple[np.ndarray, np.ndarray]:
+    v, f = _slab(runs.offsets, runs.x0, runs.x1, runs.shape, closed, z0, z1, TABLE, COUNT, _EDGES, _SPREAD)
+    v = v.astype(np.float64)
+    v[:, 0] += z0
+    return v, f.astype(np.int64)
+
+
+def mask_surface(mask: np.ndarray, slabs: int = 8, workers: int = 2, progress: bool = True,
+                 closed: bool = False, runs=None) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (z, y, x, voxel units) and faces of the boundary of `mask`, with the
+    vertices skimage's marching cubes at level 0.5 gives. Open where the mask meets
+    the volume's border, as skimage's is, or closed there (`closed`: the volume is
+    seen inside a border of background, and vertices may lie half a voxel outside it).
+    `runs`: the mask's runs of True (runs.find_runs), if already found."""
+    from .runs import find_runs
+    from .surface import slab_bounds, weld
+    if mask.ndim != 3:
+        raise ValueError(f"expected a 3-D mask, got shape {mask.shape}")
+    if runs is None:
+        runs = find_runs(mask, True)
+    sh = 1 if closed else 0
+    planes = mask.shape[0] + 2 * sh
+    if planes < 2 or len(runs) == 0:
+        return np.empty((0, 3)), np.empty((0, 3), np.int64)
+    bounds = [(a - sh, b - sh) for a, b in slab_bounds(planes, slabs)]
+    with ThreadPoolExecutor(max(1, workers)) as pool:
+        futures = [pool.submit(_slab_surface, runs, closed, a, b) for a, b in bounds]
+        parts = [f.result() for f in tqdm(futures, desc="marching cubes (mask)", unit="slab",
+                                           file=sys.stderr, disable=not progress)]
+    return weld(parts, [a for a, _ in bounds[1:]])

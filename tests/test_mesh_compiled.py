@@ -1,0 +1,233 @@
+"""The compiled mask kernels against their references: run-length hole filling and
+component removal (mesh_pipeline/runs.py) against scipy and cc3d; the mask
+surface (mesh_pipeline/mask_surface.py) against scikit-image's Lewiner marching
+cubes: the same vertices, watertight and edge-manifold, wound alike; the mesh
+components (union_find) against scipy's graph components; decimation in pieces
+against one piece; area samples; `scan2sim mesh --surface mask` end to end."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from scan2sim.cli import main
+from scan2sim.mesh_pipeline import runs
+from scan2sim.mesh_pipeline.mask_surface import mask_surface
+from scan2sim.mesh_pipeline.repair import closed, signed_volume
+
+
+def random_masks(count: int, seed: int, pad: bool = False):
+    """Noise, and noise turned into thin shells (cavities, touching diagonals)."""
+    rng = np.random.default_rng(seed)
+    for i in range(count):
+        shape = tuple(int(n) for n in rng.integers(2, 24, 3))
+        m = rng.random(shape) < rng.uniform(0.15, 0.85)
+        if i % 3 == 0:
+            m = ndimage.binary_dilation(m) & ~ndimage.binary_erosion(m)
+        yield np.pad(m, 1) if pad else m
+
+
+def test_hole_filling_equals_scipy():
+    for m in random_masks(60, 1):
+        ours = m.copy()
+        runs.fill_enclosed(ours)
+        assert np.array_equal(ours, ndimage.binary_fill_holes(m))
+        planar = m.copy()
+        runs.fill_enclosed(planar, planar=True)
+        assert np.array_equal(planar, np.stack([ndimage.binary_fill_holes(s) for s in m]))
+
+
+def test_hole_filling_up_to_a_size_fills_only_small_cavities():
+    m = np.zeros((20, 20, 20), bool)
+    m[1:19, 1:19, 1:19] = True
+    m[3:9, 3:9, 3:9] = False       # 216 voxels
+    m[12:14, 12:14, 12:14] = False  # 8 voxels
+    ours = m.copy()
+    assert runs.fill_enclosed(ours, max_voxels=100) == 1
+    assert not ours[5, 5, 5] and ours[12, 12, 12]
+    for max_voxels in (0, 7, 8, 215, 216):
+        ours = m.copy()
+        runs.fill_enclosed(ours, max_voxels=max_voxels)
+        holes, n = ndimage.label(ndimage.binary_fill_holes(m) & ~m)
+        sizes = np.bincount(holes.ravel())
+        expected = m | ((holes > 0) & (sizes[holes] <= max_voxels))
+        assert np.array_equal(ours, expected), max_voxels
+
+
+def test_component_removal_equals_cc3d():
+    cc3d = pytest.importorskip("cc3d")
+    rng = np.random.default_rng(2)
+    for m in random_masks(40, 3):
+        for connectivity in (6, 26):
+            labels, n = runs.label_runs(runs.find_runs(m, True), connectivity)
+            assert n == cc3d.connected_components(m, connectivity=connectivity, return_N=True)[1]
+            t = int(rng.integers(1, 30))
+            ours = m.copy()
+            runs.remove_small(ours, t, connectivity)
+            assert np.array_equal(ours, cc3d.dust(m.copy(), threshold=t, connectivity=connectivity))
+
+
+def test_keep_largest_equals_scipy():
+    for m in random_masks(30, 4):
+        lab, n = ndimage.label(m, np.ones((3, 3, 3)))
+        if n < 2:
+            continue
+        sizes = np.bincount(lab.ravel())[1:]
+        if sizes.max() == np.sort(sizes)[-2]:
+            continue  # a tie: either is right
+        ours = m.copy()
+        runs.keep_largest(ours, 1)
+        assert np.array_equal(ours, lab == 1 + int(np.argmax(sizes)))
+
+
+def edge_midpoints(m: np.ndarray) -> set:
+    """Midpoints of the voxel edges whose two voxels differ (where marching cubes at 0.5 puts vertices)."""
+    out = set()
+    for axis in range(3):
+        a = np.moveaxis(m, axis, 0)
+        idx = np.argwhere(a[1:] != a[:-1]).astype(float)
+        idx[:, 0] += 0.5
+        out |= set(map(tuple, np.moveaxis(idx.reshape(-1, 3), 1, 1)[:, np.argsort([axis] + [d for d in range(3)
+                                                                                           if d != axis])]))
+    return out
+
+
+def check_closed_surface(v, f):
+    edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), 1)
+    _, counts = np.unique(edges, axis=0, return_counts=True)
+    assert (counts == 2).all(), "an edge without exactly two faces"
+    assert closed(v, f[:, ::-1]), "not consistently wound (or wound unlike scikit-image)"
+
+
+def test_mask_surface_is_lewiners_vertices_watertight_and_wound_alike():
+    from skimage.measure import marching_cubes
+    for i, m in enumerate(random_masks(40, 5, pad=True)):
+        if not m.any():
+            continue
+        v, f = mask_surface(m, slabs=1 + i % 4, workers=2, progress=False)
+        assert set(map(tuple, v)) == edge_midpoints(m)
+        assert len(v) == len(set(map(tuple, v)))
+        ref_v, ref_f, _, _ = marching_cubes(np.where(m, 0.5, -0.5).astype(np.float32), 0.0, method="lewiner")
+        assert set(map(tuple, v)) <= set(map(tuple, ref_v.astype(float)))
+        check_closed_surface(v, f)
+        # The same sense as scikit-image's, and nearly its enclosed volume (they differ in ambiguous cubes).
+        assert signed_volume(v, f) == pytest.approx(signed_volume(ref_v, ref_f), rel=0.05)
+
+
+def test_mask_surface_open_at_the_border_and_closed_on_request():
+    from skimage.measure import marching_cubes
+    for i, m in enumerate(random_masks(30, 6)):
+        if m.all() or not m.any():
+            continue
+        v, f = mask_surface(m, slabs=1 + i % 3, progress=False)
+        ref_v = marching_cubes(np.where(m, 0.5, -0.5).astype(np.float32), 0.0, method="lewiner")[0]
+        assert set(map(tuple, v)) <= set(map(tuple, ref_v.astype(float)))
+        vc, fc = mask_surface(m, slabs=1 + i % 4, progress=False, closed=True)
+        vp, fp = mask_surface(np.pad(m, 1), slabs=2, progress=False)
+        assert len(fc) == len(fp) and set(map(tuple, vc + 1)) == set(map(tuple, vp))
+        check_closed_surface(vc, fc)
+
+
+def test_mask_surface_does_not_depend_on_slabs():
+    m = next(random_masks(1, 7, pad=True))
+    one = mask_surface(m, slabs=1, progress=False)
+    for slabs in (2, 5, 40):
+        v, f = mask_surface(m, slabs=slabs, workers=2, progress=False)
+        assert sorted(map(tuple, v)) == sorted(map(tuple, one[0]))
+        key = lambda vv, ff: sorted(tuple(sorted(map(tuple, vv[t]))) for t in ff)  # noqa: E731
+        assert key(v, f) == key(*one)
+
+
+def test_mesh_components_equal_scipys_graph_components():
+    import trimesh
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    from scan2sim.mesh_pipeline.clean import components
+    rng = np.random.default_rng(8)
+    faces = rng.integers(0, 3000, (2000, 3))
+    mesh = trimesh.Trimesh(rng.random((3000, 3)), faces, process=False)
+    rows = np.repeat(np.arange(len(faces)), 3)
+    incidence = coo_matrix((np.ones(len(rows)), (rows, faces.ravel())), shape=(len(faces), 3000)).tocsr()
+    _, expected = connected_components(incidence @ incidence.T, directed=False)
+    ours = components(mesh)
+    # The same partition of the faces.
+    pairs = np.unique(np.stack([ours, expected], 1), axis=0)
+    assert len(pairs) == len(np.unique(ours)) == len(np.unique(expected))
+
+
+@pytest.fixture(scope="module")
+def scan(tmp_path_factory):
+    root = tmp_path_factory.mktemp("mask_surface") / "sample"
+    assert main(["sample", "--out", str(root)]) == 0
+    return root
+
+
+def test_mesh_with_the_mask_surface(scan, tmp_path, capsys):
+    """`--surface mask` end to end: watertight parts near the grey route's volumes, one
+    body or labelled parts; refused with --bin and --symmetrize."""
+    truth = json.loads((scan / "truth.json").read_text())
+    box = ",".join(f"{a}:{b}" for a, b in truth["wing_box_zyx"])
+    common = [str(scan / "scan"), "--threshold", str(truth["threshold"]), "--second-threshold", str(truth["wing_threshold"]),
+              "--second-box", box]
+    volumes = {}
+    for surface in ("grey", "mask"):
+        out = tmp_path / surface
+        assert main(["mesh", *common, "--surface", surface, "--decimate", "1", "--out", str(out)]) == 0
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["surface"] == surface
+        (part,) = summary["parts"]
+        assert part["watertight"]
+        volumes[surface] = part["volume_m3"]
+    assert volumes["mask"] == pytest.approx(volumes["grey"], rel=0.03)
+    out = tmp_path / "parts"
+    assert main(["mesh", *common, "--surface", "mask", "--labels", str(scan / "labels.npz"),
+                 "--names", str(scan / "names.json"), "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert {p["name"] for p in summary["parts"]} == set(truth["parts"])
+    assert all(p["watertight"] for p in summary["parts"])
+    capsys.readouterr()
+    for flags, what in ((["--bin", "2"], "--surface mask"), (["--symmetrize", "R"], "--symmetrize")):
+        assert main(["mesh", *common, "--surface", "mask", *flags, "--out", str(tmp_path / "x")]) == 2
+        err = capsys.readouterr().err
+        assert what in err and len(err.strip().splitlines()) == 1, err
+        assert not (tmp_path / "x").exists()
+
+
+def test_decimation_in_pieces_joins_the_cuts_and_matches_one_piece(monkeypatch):
+    import trimesh
+
+    from scan2sim.mesh_pipeline import decimate as dec
+    from scan2sim.mesh_pipeline.distance import sampled_distance
+    from scan2sim.mesh_pipeline.repair import is_closed, repair
+    sphere = trimesh.creation.icosphere(6)  # 81 920 faces
+    sphere.vertices *= [1.0, 0.6, 2.0]
+    monkeypatch.setattr(dec, "PIECES_FROM", 10_000)
+    # Joined at the held cuts, before the last pass: closed, each cut vertex once.
+    v, f = dec._in_pieces(np.asarray(sphere.vertices), np.asarray(sphere.faces), 2000, 3)
+    joined = trimesh.Trimesh(v, f, process=False)
+    assert is_closed(joined) and len(np.unique(v, axis=0)) == len(v)
+    pieces = dec.decimate(sphere, faces=2000, workers=3)
+    one = dec.decimate(sphere, faces=2000)
+    assert abs(len(pieces.faces) - 2000) <= 4
+    radius = 0.6
+    for mesh in (pieces, one):
+        assert is_closed(repair(mesh, "ellipsoid"))
+    err_pieces, err_one = sampled_distance(sphere, pieces, 20_000), sampled_distance(sphere, one, 20_000)
+    assert err_pieces.hausdorff < 0.02 * radius and err_pieces.mean < 2 * err_one.mean + 1e-4
+
+
+def test_area_samples_lie_on_the_surface_uniformly():
+    import trimesh
+
+    from scan2sim.mesh_pipeline.distance import area_samples
+    box = trimesh.creation.box((1.0, 2.0, 4.0))
+    pts = area_samples(box, 40_000, seed=3)
+    on_face = np.isclose(np.abs(pts), [0.5, 1.0, 2.0]).any(axis=1)
+    assert on_face.all()
+    # The two 2 x 4 faces hold 16 of the 28 units of area.
+    share = np.isclose(np.abs(pts[:, 0]), 0.5).mean()
+    assert share == pytest.approx(16 / 28, abs=0.01)
