@@ -7,21 +7,25 @@ which the `sim` extra brings through dask's distributed).
 
     python bench/bench_mesh.py --scale 0.5
 
-Steps: read TIFF slices; binarize (ours: threshold + 3-D hole filling (the
-default) with fill_voids + component removal with cc3d; baseline: scipy's 3-D
-binary_fill_holes + label); marching cubes (ours: the bool mask at level 0.5 in
-z slabs, 2 processes, stitched, asserted equal to the baseline: one skimage call
-on the whole +-0.5 float field), and VTK flying edges
-(one multi-threaded call, on the float field and on the uint8 mask) compared with
-it (vertex set, face count, volume, Hausdorff); clean; decimation to 1 %
-(fast-simplification) and repair (local, pymeshfix only where that fails). The
-total is our chain from the TIFF folder to the repaired 1 % mesh.
+Steps at full resolution (run first), each beside the previous commit's route
+and the one-call reference: read TIFF slices; binarize (ours: threshold, hole
+filling and dust removal on the mask's runs, mesh_pipeline/runs.py; previous:
+fill_voids + cc3d; reference: scipy's binary_fill_holes + label, masks asserted
+equal); marching cubes on the mask (ours: mask_surface on threads; previous:
+Lewiner in z slabs on 2 processes; reference: one skimage Lewiner call on the
++-0.5 float field, vertex sets compared, volume and Hausdorff; VTK flying edges
+on the uint8 mask beside it); clean (components by union-find against the
+previous sparse product); decimation to 1 % in pieces (against one piece) and
+repair. The total is our chain from the TIFF folder to the repaired 1 % mesh.
+Beside the chain: the default grey route's surface (mask_surface with the grey
+values) against one Lewiner call on the signed field; then the whole `scan2sim
+mesh` command, with `--surface mask` and with the default, in a subprocess.
 
 `--repair` runs only the repair benchmark: local repair against the previous
 route (pymeshfix on each open piece) on a 500 k-face surface of boxes touching
 along edges and at corners.
 
-The binned route (--bin N, default 2; run first, so its peak is its own) streams
+The binned route (--bin N, default 2; run after the full-resolution chain) streams
 the TIFF folder, thresholds at full resolution and counts inside voxels per N^3
 block, cleans the binned mask and meshes the counts at level N^3/2, then
 decimates to N^2 % (about the full-resolution 1 % face count) and repairs. Its
@@ -40,6 +44,7 @@ import sys
 import tempfile
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -93,10 +98,15 @@ class Peak:
         self.gb = self.peak / 1e9
 
 
+def fly_spacing(shape) -> tuple[float, float, float]:
+    """Voxel size (m) of the synthetic insect stretched to `shape`."""
+    extent = np.array(synthetic.SHAPE) * synthetic.VOXEL
+    return tuple(float(e / n) for e, n in zip(extent, shape))
+
+
 def fly_volume(shape, seed: int = 0) -> tuple[np.ndarray, tuple[float, float, float]]:
     """The synthetic insect's shapes stretched to `shape`, uint8 with noise, built slab by slab."""
-    extent = np.array(synthetic.SHAPE) * synthetic.VOXEL
-    spacing = tuple(float(e / n) for e, n in zip(extent, shape))
+    spacing = fly_spacing(shape)
     out = np.empty(shape, np.uint8)
     rng = np.random.default_rng(seed)
     shapes = synthetic.shapes()
@@ -255,36 +265,40 @@ def cli_run(folder: Path, spacing, n: int, workers: int, size_gb: float, extra=(
         shutil.rmtree(out, ignore_errors=True)
 
 
-def signed_fields(data, mask) -> None:
-    """The grey route's marching cubes: field per slab of ~24 planes (the pipeline's
-    SlabSignedField) against the whole float32 field in 4 slabs, same surface."""
-    from scan2sim.mesh_pipeline.binarize import threshold_map
-    from scan2sim.mesh_pipeline.pipeline import SlabSignedField
-    from scan2sim.mesh_pipeline.surface import marching_cubes_chunked, signed_field
-    tmap = threshold_map(data.shape, 115.0, None, None)
-    slabs = max(4, -(-data.shape[0] // 24))
-    with Peak() as ours:
-        v2, f2 = marching_cubes_chunked(SlabSignedField(data, mask, tmap), 0.0, slabs, 2, False)
-    with Peak() as base:
-        field = signed_field(data, mask, tmap)
-        v1, f1 = marching_cubes_chunked(field, 0.0, 4, 2, False)
-    del field
-    # Other slab bounds give another vertex order, and skimage's float32 vertices round
-    # differently at another local z: compare as sets, to float32 rounding.
+def grey_surface(data, mask, baseline: bool) -> None:
+    """The default (grey) one-body route's marching cubes: mask_surface with the grey
+    values, closed at the scan's faces, against one Lewiner call on the signed field
+    padded by minus its border values (the previous route's surface)."""
     from scipy.spatial import cKDTree
-    d = max(cKDTree(v1).query(v2, workers=-1)[0].max(), cKDTree(v2).query(v1, workers=-1)[0].max())
-    assert len(f1) == len(f2) and d < 1e-4, \
-        f"per-slab field gives another surface: {len(f2)} vs {len(f1)} faces, offset {d:.2g}"
-    print(f"  same faces ({len(f2)}), vertices {len(v2)} vs {len(v1)} (welded on other planes), "
-          f"max vertex offset {d:.1g} voxel", flush=True)
-    report(f"grey route: signed field per slab, {slabs} slabs (vs whole field, 4 slabs)", ours, base)
+    from skimage.measure import marching_cubes
+
+    from scan2sim.mesh_pipeline.binarize import threshold_map
+    from scan2sim.mesh_pipeline.mask_surface import grey_levels, mask_surface
+    from scan2sim.mesh_pipeline.surface import signed_field
+    with Peak() as ours:
+        v, f = mask_surface(mask, 8, 2, False, closed=True, grey=data, levels=grey_levels(115.0))
+    if not baseline:
+        report("grey route: mask_surface with grey values", ours)
+        return
+    with Peak() as base:
+        field = signed_field(data, mask, threshold_map(data.shape, 115.0, None, None))
+        padded = -np.abs(np.pad(field, 1, mode="edge"))
+        padded[1:-1, 1:-1, 1:-1] = field
+        del field
+        v1, f1, _, _ = marching_cubes(padded, 0.0, method="lewiner")
+        del padded
+    d, _ = cKDTree(v1 - 1.0).query(v, workers=-1)
+    print(f"  against Lewiner on the padded signed field: every vertex a Lewiner vertex to {d.max():.1g} voxel "
+          f"(float32 rounding), Lewiner has {len(v1) - len(v)} more; faces {len(f)} vs {len(f1)}", flush=True)
+    assert d.max() < 1e-4, "a grey mask_surface vertex that Lewiner does not have"
+    report("grey route: mask_surface with grey values (vs one Lewiner call)", ours, base)
 
 
 def print_total(name: str, total: list, size_gb: float) -> None:
     seconds = sum(t.seconds for t in total)
     peak = max(t.gb for t in total)
     print(f"total, {name}: {seconds:.1f} s, peak {peak:.2f} GB = {peak / size_gb:.2f} x the volume "
-          f"(targets: 45 s, 3 x)", flush=True)
+          f"(targets: full resolution 20 s, 3 x)", flush=True)
 
 
 def print_error(name: str, a, b, spacing, samples: int) -> None:
@@ -342,102 +356,148 @@ def previous_components(mesh) -> np.ndarray:
     return connected_components(graph @ graph.T, directed=False)[1]
 
 
-def full_resolution(folder: Path, shape, spacing, args, size_gb: float):
-    """TIFF folder -> repaired 1 % mesh at full resolution, step by step, each step
-    beside the previous commit's route and the one-call reference; (undecimated
-    surface, repaired mesh)."""
-    from scipy import ndimage
-    from skimage.measure import marching_cubes
+@dataclass
+class Figure:
+    """A step's time and peak, as measured in the chain's own process."""
+    seconds: float
+    gb: float
 
+
+def chain(folder: Path, shape, spacing, workers: int, size_gb: float):
+    """Our chain alone, TIFF folder -> repaired 1 % mesh at full resolution, step by
+    step (run in a fresh process, so the peaks are the chain's own): ({step: Figure},
+    undecimated surface, repaired mesh)."""
     from scan2sim.mesh_pipeline.binarize import BinarizeOptions, binarize
-    from scan2sim.mesh_pipeline.clean import components, keep_components
+    from scan2sim.mesh_pipeline.clean import keep_components
     from scan2sim.mesh_pipeline.decimate import decimate
     from scan2sim.mesh_pipeline.mask_surface import mask_surface
     from scan2sim.mesh_pipeline.repair import closed, repair
-    from scan2sim.mesh_pipeline.surface import marching_cubes_chunked, to_trimesh
+    from scan2sim.mesh_pipeline.surface import to_trimesh
     from scan2sim.mesh_pipeline.volume import read_volume
     warm_up()
     total: list = []
+    steps = {}
     with Peak() as p:
-        vol = read_volume(folder, spacing=spacing, progress=False)
+        data = read_volume(folder, spacing=spacing, progress=False).data
     report(f"read {shape[0]} TIFF slices", p, total=total)
-    data = vol.data
-    opts = BinarizeOptions(threshold=115, min_component=1000)
-    with Peak() as ours:
-        mask = binarize(data, opts)
-    if not args.no_baseline:
-        with Peak() as prev:
-            m = previous_binarize(data, 115, 1000)
-        assert np.array_equal(m, mask), "the compiled binarize differs from fill_voids + cc3d"
-        del m
-        report("  previous commit: fill_voids + cc3d.dust (masks asserted equal)", prev)
-        with Peak() as base:
-            m = ndimage.binary_fill_holes(data >= 115)
-            lab, _ = ndimage.label(m, np.ones((3, 3, 3)))
-            sizes = np.bincount(lab.ravel())
-            sizes[0] = 0
-            m = sizes[lab] >= 1000
-            del lab
-        print(f"  scipy's masks agree on {np.mean(m == mask) * 100:.4f} % of voxels", flush=True)
-        del m
-        report("binarize: threshold, fill enclosed cavities, drop dust (runs)", ours, base, total)
-    else:
-        report("binarize: threshold, fill enclosed cavities, drop dust (runs)", ours, total=total)
-    if args.signed_field:
-        signed_fields(data, mask)
-    del data, vol
-    with Peak() as ours:
-        v, f = mask_surface(mask, slabs=4 * args.workers, workers=args.workers, progress=False)
+    with Peak() as steps["binarize"]:
+        mask = binarize(data, BinarizeOptions(threshold=115, min_component=1000))
+    report("binarize: threshold, fill enclosed cavities, drop dust (runs)", steps["binarize"], total=total)
+    del data
+    with Peak() as steps["surface"]:
+        v, f = mask_surface(mask, slabs=4 * workers, workers=workers, progress=False)
+    report("marching cubes on the mask (mask_surface, threads)", steps["surface"], total=total)
     print(f"  {len(v)} vertices, {len(f)} faces, every edge on two faces and wound alike: "
           f"{closed(v, f[:, ::-1])}", flush=True)
-    if not args.no_baseline:
-        with Peak() as prev:
-            vp, fp = marching_cubes_chunked(mask, 0.5, slabs=4 * args.workers, workers=args.workers, progress=False)
-        report("  previous commit: Lewiner in 8 slabs, 2 processes", prev)
-        del vp, fp
-        with Peak() as base:
-            field = np.where(mask, np.float32(0.5), np.float32(-0.5))
-            v1, f1, _, _ = marching_cubes(field, 0.0, method="lewiner")
-            del field
-        report("marching cubes on the mask (mask_surface, threads)", ours, base, total)
-        compare_vertices(v, f, v1, f1, spacing, args.error_samples)
-        del v1, f1
-    else:
-        report("marching cubes on the mask (mask_surface, threads)", ours, total=total)
-    if not args.no_vtk:
-        with Peak() as p:
-            vv, fv = marching_cubes_chunked(mask, 0.5, workers=args.workers, progress=False, backend="vtk")
-        report(f"  VTK flying edges on the uint8 mask, {args.workers} threads (vs ours)", ours, p)
-        print(f"  VTK: {len(vv)} vertices, {len(fv)} faces", flush=True)
-        del vv, fv
     del mask
-    with Peak() as p:
+    with Peak() as steps["clean"]:
         mesh = keep_components(to_trimesh(v, f, spacing), keep=1)
-    report(f"clean ({len(f) / 1e6:.2f} M faces -> {len(mesh.faces) / 1e6:.2f} M)", p, total=total)
-    if not args.no_baseline:
-        with Peak() as prev:
-            old = previous_components(mesh)
-        with Peak() as now:
-            new = components(mesh)
-        assert len(np.unique(np.stack([old, new], 1), axis=0)) == len(np.unique(old)) == len(np.unique(new))
-        report("  components: union-find (vs previous commit's sparse product, same partition)", now, prev)
+    report(f"clean ({len(f) / 1e6:.2f} M faces -> {len(mesh.faces) / 1e6:.2f} M)", steps["clean"], total=total)
     del v, f
-    with Peak() as p:
-        small = decimate(mesh, ratio=0.01, workers=args.workers)
-    report(f"decimate to 1 % in {args.workers} pieces ({len(small.faces)} faces)", p, total=total)
-    if not args.no_baseline:
-        with Peak() as prev:
-            one = decimate(mesh, ratio=0.01)
-        report("  previous commit: in one piece (vs pieces)", p, prev)
-        print_error("  in pieces against in one, each against the undecimated surface: pieces", mesh, small,
-                    spacing, args.error_samples)
-        print_error("  one piece", mesh, one, spacing, args.error_samples)
-        del one
+    with Peak() as steps["decimate"]:
+        small = decimate(mesh, ratio=0.01, workers=workers)
+    report(f"decimate to 1 % in pieces on {workers} processes ({len(small.faces)} faces)", steps["decimate"],
+           total=total)
     with Peak() as p:
         fixed = repair(small, "body")
     report(f"repair (watertight {fixed.is_watertight})", p, total=total)
     print_total("full resolution, TIFF folder -> repaired 1 % mesh", total, size_gb)
-    return mesh, fixed
+    figures = {k: Figure(v.seconds, v.gb) for k, v in steps.items()}
+    figures["total"] = Figure(sum(t.seconds for t in total), max(t.gb for t in total))
+    return figures, mesh, fixed
+
+
+def run_chain(folder: Path, args) -> tuple[dict, object, object]:
+    """`chain` in a fresh process of this script; its lines are printed as they come."""
+    import json
+    import subprocess
+
+    import trimesh
+    out = folder.parent / "chain"
+    out.mkdir(exist_ok=True)
+    cmd = [sys.executable, __file__, "--scale", str(args.scale), "--workers", str(args.workers),
+           "--chain", str(folder), str(out)]
+    done = subprocess.run(cmd, text=True, stdout=None, stderr=subprocess.PIPE)
+    if done.returncode != 0:
+        raise RuntimeError(f"the chain failed: {done.stderr.strip()[-800:]}")
+    figures = {k: Figure(**v) for k, v in json.loads((out / "chain.json").read_text()).items()}
+    meshes = np.load(out / "meshes.npz")
+    mesh = trimesh.Trimesh(meshes["v"], meshes["f"], process=False)
+    fixed = trimesh.Trimesh(meshes["v_fixed"], meshes["f_fixed"], process=False)
+    return figures, mesh, fixed
+
+
+def chain_main(folder: Path, out: Path, shape, workers: int) -> int:
+    import json
+    from dataclasses import asdict
+    figures, mesh, fixed = chain(folder, shape, fly_spacing(shape), workers, np.prod(shape) / 1e9)
+    (out / "chain.json").write_text(json.dumps({k: asdict(v) for k, v in figures.items()}))
+    np.savez(out / "meshes.npz", v=mesh.vertices, f=mesh.faces, v_fixed=fixed.vertices, f_fixed=fixed.faces)
+    return 0
+
+
+def baselines(folder: Path, spacing, args, ours: dict, mesh) -> None:
+    """Each step of the chain beside the previous commit's route and the one-call
+    reference, run in this process on the same inputs (the chain's figures are its own)."""
+    from scipy import ndimage
+    from skimage.measure import marching_cubes
+
+    from scan2sim.mesh_pipeline.binarize import BinarizeOptions, binarize
+    from scan2sim.mesh_pipeline.clean import components
+    from scan2sim.mesh_pipeline.decimate import decimate
+    from scan2sim.mesh_pipeline.mask_surface import mask_surface
+    from scan2sim.mesh_pipeline.surface import marching_cubes_chunked
+    from scan2sim.mesh_pipeline.volume import read_volume
+    print("-- the chain's steps against the previous commit's routes and the one-call references "
+          "(ours: the chain's own figures above)", flush=True)
+    data = read_volume(folder, spacing=spacing, progress=False).data
+    mask = binarize(data, BinarizeOptions(threshold=115, min_component=1000))
+    with Peak() as prev:
+        m = previous_binarize(data, 115, 1000)
+    assert np.array_equal(m, mask), "the compiled binarize differs from fill_voids + cc3d"
+    del m
+    report("binarize vs previous commit: fill_voids + cc3d.dust (masks asserted equal)", ours["binarize"], prev)
+    with Peak() as base:
+        m = ndimage.binary_fill_holes(data >= 115)
+        lab, _ = ndimage.label(m, np.ones((3, 3, 3)))
+        sizes = np.bincount(lab.ravel())
+        sizes[0] = 0
+        m = sizes[lab] >= 1000
+        del lab
+    print(f"  scipy's masks agree on {np.mean(m == mask) * 100:.4f} % of voxels", flush=True)
+    del m
+    report("binarize vs scipy: binary_fill_holes + label", ours["binarize"], base)
+    grey_surface(data, mask, True)
+    del data
+    v, f = mask_surface(mask, slabs=4 * args.workers, workers=args.workers, progress=False)
+    with Peak() as prev:
+        vp, fp = marching_cubes_chunked(mask, 0.5, slabs=4 * args.workers, workers=args.workers, progress=False)
+    del vp, fp
+    report("marching cubes vs previous commit: Lewiner in 8 slabs, 2 processes", ours["surface"], prev)
+    with Peak() as base:
+        field = np.where(mask, np.float32(0.5), np.float32(-0.5))
+        v1, f1, _, _ = marching_cubes(field, 0.0, method="lewiner")
+        del field
+    report("marching cubes vs one Lewiner call on the +-0.5 field", ours["surface"], base)
+    compare_vertices(v, f, v1, f1, spacing, args.error_samples)
+    del v1, f1, v, f
+    if not args.no_vtk:
+        with Peak() as p:
+            vv, fv = marching_cubes_chunked(mask, 0.5, workers=args.workers, progress=False, backend="vtk")
+        report(f"marching cubes vs VTK flying edges on the uint8 mask, {args.workers} threads", ours["surface"], p)
+        print(f"  VTK: {len(vv)} vertices, {len(fv)} faces", flush=True)
+        del vv, fv
+    del mask
+    with Peak() as prev:
+        old = previous_components(mesh)
+    with Peak() as now:
+        new = components(mesh)
+    assert len(np.unique(np.stack([old, new], 1), axis=0)) == len(np.unique(old)) == len(np.unique(new))
+    report("components: union-find vs previous commit's sparse product (same partition)", now, prev)
+    with Peak() as prev:
+        one = decimate(mesh, ratio=0.01)
+    report("decimate vs previous commit: in one piece", ours["decimate"], prev)
+    print_error("  one piece against the undecimated surface", mesh, one, spacing, args.error_samples)
 
 
 def warm_up() -> None:
@@ -482,37 +542,44 @@ def main(argv=None) -> int:
     ap.add_argument("--error-samples", type=int, default=200_000, help="area samples for the surface errors")
     ap.add_argument("--no-baseline", action="store_true", help="skip the one-call baselines")
     ap.add_argument("--no-vtk", action="store_true", help="skip VTK flying edges")
-    ap.add_argument("--signed-field", action="store_true",
-                    help="also time the pipeline's grey route: signed field per slab vs the whole field")
     ap.add_argument("--repair", action="store_true",
                     help="only the repair benchmark: a 500 k-face surface with non-manifold edges")
+    ap.add_argument("--chain", nargs=2, metavar=("TIFF_FOLDER", "OUT"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.repair:
         return repair_bench()
+    shape = tuple(max(8, int(round(n * args.scale))) for n in FULL)
+    if args.chain:
+        return chain_main(Path(args.chain[0]), Path(args.chain[1]), shape, args.workers)
     import tifffile
     if not args.no_vtk:
         import vtkmodules.vtkFiltersCore  # noqa: F401  (imported before timing: it takes ~0.5 s)
 
-    shape = tuple(max(8, int(round(n * args.scale))) for n in FULL)
     size_gb = np.prod(shape) / 1e9
     print(f"volume {shape} = {np.prod(shape) / 1e6:.0f} M voxels ({size_gb:.2f} GB as uint8), "
           f"{args.workers} workers, {psutil.cpu_count()} CPUs", flush=True)
     data, spacing = fly_volume(shape)
-    tmp = Path(tempfile.mkdtemp(prefix="bench_mesh_"))
+    root = Path(tempfile.mkdtemp(prefix="bench_mesh_"))
+    tmp = root / "tiff"
+    tmp.mkdir()
     try:
         for z, img in enumerate(data):
             tifffile.imwrite(tmp / f"s{z:04d}.tif", img)
         del data, img  # the loop variable is a view that keeps the whole volume alive
+        # Full resolution first, while the process holds nothing else, so its peak is the chain's own;
+        # the binned route's peaks then include the full-resolution meshes kept for the errors below.
+        print("-- full resolution: the chain, in a fresh process", flush=True)
+        figures, mesh, fixed = run_chain(tmp, args)
+        if not args.no_baseline:
+            baselines(tmp, spacing, args, figures, mesh)
+        cli_run(tmp, spacing, 1, args.workers, size_gb, ["--surface", "mask"])
+        cli_run(tmp, spacing, 1, args.workers, size_gb)
         if args.bin > 1:
-            # First, while the process holds nothing else, so its peak is the route's own.
             print(f"-- binned route, bin {args.bin} (streamed from the TIFF folder)", flush=True)
             binned_mesh, binned_small, binned_total = binned_route(tmp, spacing, args.bin, args.workers,
                                                                    not args.no_baseline)
             print_total(f"bin {args.bin}, TIFF folder -> repaired mesh", binned_total, size_gb)
             cli_run(tmp, spacing, args.bin, args.workers, size_gb)
-        print("-- full resolution", flush=True)
-        mesh, fixed = full_resolution(tmp, shape, spacing, args, size_gb)
-        cli_run(tmp, spacing, 1, args.workers, size_gb, ["--surface", "mask"])
         print("-- surface errors against the full-resolution undecimated surface (dense samples + cKDTree)",
               flush=True)
         print_error("full resolution 1 %", mesh, fixed, spacing, args.error_samples)
@@ -522,7 +589,7 @@ def main(argv=None) -> int:
             print_error(f"bin {args.bin} decimated against full resolution 1 %", fixed, binned_small, spacing,
                         args.error_samples)
     finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+        shutil.rmtree(root, ignore_errors=True)
     return 0
 
 

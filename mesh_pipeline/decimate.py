@@ -14,6 +14,9 @@ import trimesh
 
 PIECES_FROM = 1_000_000
 """Faces from which a decimation with workers > 1 runs in pieces."""
+PIECES_PER_WORKER = 2
+"""Pieces each worker decimates in turn: smaller pieces hold less of fast-simplification's
+memory (about 300 bytes a face) at a time."""
 PIECE_SHARE = 1.5
 """Each piece keeps this many times its share of the final face count, for the last pass to choose from."""
 
@@ -50,17 +53,18 @@ def _piece_job(k: int):
     return _simplify(v[used], (np.cumsum(used) - 1)[mine], target[k], keep_border=True)
 
 
-def _in_pieces(v: np.ndarray, f: np.ndarray, target: int, workers: int):
+def _in_pieces(v: np.ndarray, f: np.ndarray, target: int, workers: int, pieces: int | None = None):
     """The surface decimated slab by slab with the cuts held, joined again."""
     from scan2sim.processes import worker_pool
+    pieces = pieces or PIECES_PER_WORKER * workers
     axis = int(np.argmax(np.ptp(v, axis=0)))
     centre = v[f, axis].mean(axis=1)
-    piece = np.searchsorted(np.quantile(centre, np.linspace(0, 1, workers + 1)[1:-1]), centre)
+    piece = np.searchsorted(np.quantile(centre, np.linspace(0, 1, pieces + 1)[1:-1]), centre)
     del centre
-    counts = np.bincount(piece, minlength=workers)
+    counts = np.bincount(piece, minlength=pieces)
     # Vertices on a cut belong to faces of two pieces: those are held and joined.
-    used = np.zeros((workers, len(v)), bool)
-    for k in range(workers):
+    used = np.zeros((pieces, len(v)), bool)
+    for k in range(pieces):
         used[k, f[piece == k].ravel()] = True
     on_cut = used.sum(axis=0) > 1
     cut = v[on_cut]
@@ -71,7 +75,7 @@ def _in_pieces(v: np.ndarray, f: np.ndarray, target: int, workers: int):
     _SHARED.update(v=v, f=f, piece=piece, target=shares)
     try:
         with worker_pool(workers) as pool:
-            parts = list(pool.map(_piece_job, range(workers)))
+            parts = list(pool.map(_piece_job, range(pieces)))
     finally:
         _SHARED.clear()
     verts = np.concatenate([p[0] for p in parts])

@@ -189,9 +189,37 @@ def _add(verts, nv, z, y, x):
 
 
 @njit(cache=True, nogil=True)
-def _plane(offsets, x0, x1, z, nz, ny, nx, sh, X, Y, verts, nv, zrel, buf):
+def _field(grey, mask, z, y, x, levels):
+    """surface.signed_field at one voxel: grey minus its threshold, kept positive
+    inside the mask and negative outside (float32, as there)."""
+    t = levels[0]
+    if levels[2] <= z < levels[3] and levels[4] <= y < levels[5] and levels[6] <= x < levels[7]:
+        t = levels[1]
+    g = np.float32(grey[z, y, x]) - np.float32(t)
+    eps = np.float32(1e-3)
+    return max(g, eps) if mask[z, y, x] else min(g, -eps)
+
+
+@njit(cache=True, nogil=True)
+def _cross(grey, mask, levels, za, ya, xa, zb, yb, xb, shape):
+    """Where on the edge from voxel a to voxel b the surface crosses, as a fraction of
+    it: 0.5 on a mask, else where the signed field interpolates to 0 (0.5 across the
+    virtual border, whose voxels mirror the border ones as -|f|)."""
+    nz, ny, nx = shape
+    if grey.shape[0] == 0:
+        return 0.5
+    if not (0 <= za < nz and 0 <= ya < ny and 0 <= xa < nx and 0 <= zb < nz and 0 <= yb < ny and 0 <= xb < nx):
+        return 0.5
+    fa = np.float64(_field(grey, mask, za, ya, xa, levels))
+    fb = np.float64(_field(grey, mask, zb, yb, xb, levels))
+    return fa / (fa - fb)
+
+
+@njit(cache=True, nogil=True)
+def _plane(offsets, x0, x1, z, shape, sh, X, Y, verts, nv, zrel, buf, grey, mask, levels):
     """Vertices on the x and y edges of plane z whose voxels differ; ids into X and Y
     (indices shifted by sh, 1 where the volume is closed by a virtual border)."""
+    nz, ny, nx = shape
     if z < 0 or z >= nz:
         return verts, nv
     for y in range(ny):
@@ -199,10 +227,12 @@ def _plane(offsets, x0, x1, z, nz, ny, nx, sh, X, Y, verts, nv, zrel, buf):
         for k in range(a0, a1):
             if x0[k] > 0 or sh:
                 X[y + sh, x0[k] - 1 + sh] = nv
-                verts, nv = _add(verts, nv, zrel, y, x0[k] - 0.5)
+                t = _cross(grey, mask, levels, z, y, x0[k] - 1, z, y, x0[k], shape)
+                verts, nv = _add(verts, nv, zrel, y, x0[k] - 1 + t)
             if x1[k] < nx or sh:
                 X[y + sh, x1[k] - 1 + sh] = nv
-                verts, nv = _add(verts, nv, zrel, y, x1[k] - 0.5)
+                t = _cross(grey, mask, levels, z, y, x1[k] - 1, z, y, x1[k], shape)
+                verts, nv = _add(verts, nv, zrel, y, x1[k] - 1 + t)
     for y in range(-sh, ny - 1 + sh):
         a0, a1 = _row(offsets, z, y, nz, ny)
         b0, b1 = _row(offsets, z, y + 1, nz, ny)
@@ -210,7 +240,8 @@ def _plane(offsets, x0, x1, z, nz, ny, nx, sh, X, Y, verts, nv, zrel, buf):
         for i in range(m):
             for x in range(buf[i, 0], buf[i, 1]):
                 Y[y + sh, x + sh] = nv
-                verts, nv = _add(verts, nv, zrel, y + 0.5, x)
+                t = _cross(grey, mask, levels, z, y, x, z, y + 1, x, shape)
+                verts, nv = _add(verts, nv, zrel, y + t, x)
     return verts, nv
 
 
@@ -251,7 +282,7 @@ def _cube_row(x0, x1, rows, nx, sh, spread, cubes):
 
 
 @njit(cache=True, nogil=True)
-def _slab(offsets, x0, x1, shape, closed, z0, z1, table, count, edges, spread):
+def _slab(offsets, x0, x1, shape, closed, z0, z1, table, count, edges, spread, grey, mask, levels):
     """Surface of the cubes between planes z0 and z1 (vertex z relative to z0)."""
     nz, ny, nx = shape
     sh = 1 if closed else 0
@@ -261,15 +292,16 @@ def _slab(offsets, x0, x1, shape, closed, z0, z1, table, count, edges, spread):
     buf = np.empty((nx + 2, 2), np.int64)
     cubes = np.empty((nx + 2, 2), np.int64)
     rows = np.empty((4, 2), np.int64)
-    verts = np.empty((1 << 16, 3), np.float32)
+    verts = np.empty((1 << 16, 3), np.float64)
     faces = np.empty((1 << 17, 3), np.int32)
     nv, nf = 0, 0
-    verts, nv = _plane(offsets, x0, x1, z0, nz, ny, nx, sh, X[0], Y[0], verts, nv, 0.0, buf)
+    verts, nv = _plane(offsets, x0, x1, z0, shape, sh, X[0], Y[0], verts, nv, 0.0, buf, grey, mask, levels)
     p = 0
     ids = np.empty(12, np.int32)
     for z in range(z0, z1):
         q = 1 - p
-        verts, nv = _plane(offsets, x0, x1, z + 1, nz, ny, nx, sh, X[q], Y[q], verts, nv, z + 1.0 - z0, buf)
+        verts, nv = _plane(offsets, x0, x1, z + 1, shape, sh, X[q], Y[q], verts, nv, z + 1.0 - z0, buf,
+                           grey, mask, levels)
         for y in range(ny):
             a0, a1 = _row(offsets, z, y, nz, ny)
             b0, b1 = _row(offsets, z + 1, y, nz, ny)
@@ -277,7 +309,8 @@ def _slab(offsets, x0, x1, shape, closed, z0, z1, table, count, edges, spread):
             for i in range(m):
                 for x in range(buf[i, 0], buf[i, 1]):
                     Z[y + sh, x + sh] = nv
-                    verts, nv = _add(verts, nv, z + 0.5 - z0, y, x)
+                    t = _cross(grey, mask, levels, z, y, x, z + 1, y, x, shape)
+                    verts, nv = _add(verts, nv, z + t - z0, y, x)
         for y in range(-sh, ny - 1 + sh):
             rows[0, 0], rows[0, 1] = _row(offsets, z, y, nz, ny)
             rows[1, 0], rows[1, 1] = _row(offsets, z, y + 1, nz, ny)
@@ -311,33 +344,51 @@ _SPREAD = np.array([sum(((b >> r) & 1) << (2 * r) for r in range(4)) for b in ra
 """Row bits (z, y), (z, y + 1), (z + 1, y), (z + 1, y + 1) at x as the cube's corner bits at dx = 0."""
 
 
-def _slab_surface(runs, closed: bool, z0: int, z1: int) -> tuple[np.ndarray, np.ndarray]:
-    v, f = _slab(runs.offsets, runs.x0, runs.x1, runs.shape, closed, z0, z1, TABLE, COUNT, _EDGES, _SPREAD)
-    v = v.astype(np.float64)
+def _slab_surface(runs, closed: bool, z0: int, z1: int, grey, mask, levels) -> tuple[np.ndarray, np.ndarray]:
+    v, f = _slab(runs.offsets, runs.x0, runs.x1, runs.shape, closed, z0, z1, TABLE, COUNT, _EDGES, _SPREAD,
+                 grey, mask, levels)
     v[:, 0] += z0
     return v, f.astype(np.int64)
 
 
+def grey_levels(threshold: float, second: float | None = None, box=None) -> np.ndarray:
+    """The thresholds mask_surface reads grey values against: `threshold`, or `second`
+    inside `box` ((z0, z1), (y0, y1), (x0, x1), voxels), as binarize.threshold_map."""
+    (bz0, bz1), (by0, by1), (bx0, bx1) = box if (box is not None and second is not None) else ((0, 0),) * 3
+    return np.array([threshold, threshold if second is None else second, bz0, bz1, by0, by1, bx0, bx1], float)
+
+
 def mask_surface(mask: np.ndarray, slabs: int = 8, workers: int = 2, progress: bool = True,
-                 closed: bool = False, runs=None) -> tuple[np.ndarray, np.ndarray]:
+                 closed: bool = False, runs=None, grey: np.ndarray | None = None,
+                 levels: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Vertices (z, y, x, voxel units) and faces of the boundary of `mask`, with the
     vertices skimage's marching cubes at level 0.5 gives. Open where the mask meets
     the volume's border, as skimage's is, or closed there (`closed`: the volume is
     seen inside a border of background, and vertices may lie half a voxel outside it).
-    `runs`: the mask's runs of True (runs.find_runs), if already found."""
+    `runs`: the mask's runs of True (runs.find_runs), if already found.
+
+    With `grey` (the scan, same shape) and its `levels` (grey_levels), each vertex
+    moves along its edge to where surface.signed_field crosses 0, as Lewiner's on that
+    field puts it: the mask decides the topology, the grey values the position."""
     from .runs import find_runs
     from .surface import slab_bounds, weld
     if mask.ndim != 3:
         raise ValueError(f"expected a 3-D mask, got shape {mask.shape}")
+    m = np.ascontiguousarray(mask)
+    m = m.view(np.uint8) if m.dtype == bool else (m != 0).view(np.uint8)
+    if grey is None:
+        grey, levels = np.zeros((0, 0, 0), np.uint8), np.zeros(8)
+    elif grey.shape != mask.shape or levels is None:
+        raise ValueError("grey values need the mask's shape and their levels (grey_levels)")
     if runs is None:
-        runs = find_runs(mask, True)
+        runs = find_runs(m, True)
     sh = 1 if closed else 0
     planes = mask.shape[0] + 2 * sh
     if planes < 2 or len(runs) == 0:
         return np.empty((0, 3)), np.empty((0, 3), np.int64)
     bounds = [(a - sh, b - sh) for a, b in slab_bounds(planes, slabs)]
     with ThreadPoolExecutor(max(1, workers)) as pool:
-        futures = [pool.submit(_slab_surface, runs, closed, a, b) for a, b in bounds]
+        futures = [pool.submit(_slab_surface, runs, closed, a, b, grey, m, levels) for a, b in bounds]
         parts = [f.result() for f in tqdm(futures, desc="marching cubes (mask)", unit="slab",
                                            file=sys.stderr, disable=not progress)]
     return weld(parts, [a for a, _ in bounds[1:]])

@@ -129,45 +129,6 @@ def _default_names(labels: np.ndarray) -> dict[int, str]:
     return {int(k): f"part_{int(k)}" for k in np.unique(labels) if k > 0}
 
 
-class SlabSignedField:
-    """`surface.signed_field` made per z slab when marching cubes reads one (it is
-    elementwise, so the values are the same) instead of a float32 copy of the whole
-    volume: the one-body route then needs a slab per worker, not 4 bytes a voxel."""
-
-    def __init__(self, data, mask: np.ndarray, tmap):
-        self.data, self.mask, self.tmap = data, mask, tmap
-        self.shape = mask.shape
-
-    def __getitem__(self, z: slice) -> np.ndarray:
-        z0, z1, _ = z.indices(self.shape[0])
-        return surface.signed_field(self.data[z0:z1], self.mask[z0:z1], lambda a, b: self.tmap(z0 + a, z0 + b))
-
-
-class ClosedAtBorder:
-    """A field one voxel larger on every side, outside there: a body cut by the
-    scan's edge is closed by a cap half a voxel beyond its last plane (the padding
-    mirrors the border value, -|f|), as its voxels' extent says. Read by z slabs."""
-
-    def __init__(self, field):
-        self.field = field
-        nz, ny, nx = field.shape
-        self.shape = (nz + 2, ny + 2, nx + 2)
-
-    def __getitem__(self, z: slice) -> np.ndarray:
-        z0, z1, _ = z.indices(self.shape[0])
-        nz = self.field.shape[0]
-        a, b = max(z0 - 1, 0), min(z1 - 1, nz)
-        core = np.asarray(self.field[a:b], np.float32)
-        out = np.pad(core, ((0, 0), (1, 1), (1, 1)), mode="edge")
-        out[:, 0], out[:, -1] = -np.abs(out[:, 0]), -np.abs(out[:, -1])
-        out[:, :, 0], out[:, :, -1] = -np.abs(out[:, :, 0]), -np.abs(out[:, :, -1])
-        if z0 == 0:
-            out = np.concatenate([-np.abs(out[:1]), out])
-        if z1 == self.shape[0]:
-            out = np.concatenate([out, -np.abs(out[-1:])])
-        return out
-
-
 def _check_binned(vol: Volume, opts: MeshOptions) -> None:
     unsupported = [what for what, used in (("a label volume as input", vol.kind == "labels"),
                                            ("--labels", opts.labels is not None), ("--rig cuts", bool(opts.cuts)),
@@ -226,19 +187,16 @@ def surfaces_from_volume(vol: Volume, opts: MeshOptions, roi: ROI = ROI(), progr
         mask = binarize(vol.data, bopts, where=vol.source, spacing=vol.spacing)
         tmap = threshold_map(vol.data.shape, t, bopts.second_threshold, bopts.second_box)
         labels, names = _labels_for(vol, opts, roi)
-        if labels is None and not (opts.cuts or opts.symmetrize) and on_mask:
-            from .mask_surface import mask_surface
-            v, f = mask_surface(mask, max(opts.slabs, 2 * opts.workers), opts.workers, progress, closed=True)
+        if labels is None and not (opts.cuts or opts.symmetrize):
+            # The one-body route: the compiled surface of the mask, its vertices placed by the
+            # grey values (as Lewiner's on surface.signed_field) unless --surface mask, closed
+            # half a voxel beyond the scan's faces where the body runs out of it.
+            from .mask_surface import grey_levels, mask_surface  # numba: not in the add-on's Python
+            grey = {} if on_mask else dict(grey=np.asarray(vol.data), levels=grey_levels(
+                t, bopts.second_threshold, bopts.second_box))
+            v, f = mask_surface(mask, max(opts.slabs, 2 * opts.workers), opts.workers, progress, closed=True, **grey)
             inertials = {} if cal is None else part_inertials(vol.data, mask, None, {}, vol.spacing, cal)
             return {"body": surface.to_trimesh(v, f, vol.spacing)}, {"body": None}, t, inertials
-        if labels is None and not (opts.cuts or opts.symmetrize):
-            # Slabs of about 24 planes: each worker holds only its slab's field and Lewiner's
-            # own arrays, so peak memory follows the slab, not the scan (docs/performance.md).
-            slabs = max(opts.slabs, -(-mask.shape[0] // 24))
-            v, f = surface.marching_cubes_chunked(ClosedAtBorder(SlabSignedField(vol.data, mask, tmap)), 0.0,
-                                                  slabs, opts.workers, progress)
-            inertials = {} if cal is None else part_inertials(vol.data, mask, None, {}, vol.spacing, cal)
-            return {"body": surface.to_trimesh(v, f, vol.spacing, (-1, -1, -1))}, {"body": None}, t, inertials
         field = None if on_mask else surface.signed_field(vol.data, mask, tmap)
         if labels is None:
             labels, names = mask.astype(np.int32), {1: "body"}

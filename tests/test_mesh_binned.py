@@ -225,19 +225,34 @@ def test_sampled_distance_equals_trimesh_closest_point():
     assert ours.mean == pytest.approx(theirs.mean, rel=1e-5)
 
 
-def test_slab_signed_field_gives_the_whole_field_surface(sample):
+def test_grey_surface_is_lewiners_on_the_signed_field(sample):
+    """The one-body route's surface (mask_surface with grey values, closed at the scan's
+    faces) against one Lewiner call on the signed field padded by minus its border
+    values: every vertex is a Lewiner vertex (to float32 rounding), and Lewiner adds
+    only a few of its own, inside ambiguous cubes."""
+    from scipy.spatial import cKDTree
+    from skimage.measure import marching_cubes
+
     from scan2sim.mesh_pipeline.binarize import binarize, threshold_map
-    from scan2sim.mesh_pipeline.pipeline import SlabSignedField
+    from scan2sim.mesh_pipeline.mask_surface import grey_levels, mask_surface
+    from scan2sim.mesh_pipeline.repair import closed, signed_volume
     from scan2sim.mesh_pipeline.surface import signed_field
     truth = sample["truth"]
     data = read_volume(sample["root"] / "sample" / "scan").data
     box = tuple(tuple(b) for b in truth["wing_box_zyx"])
     opts = BinarizeOptions(truth["threshold"], truth["wing_threshold"], box)
     mask = binarize(data, opts)
-    tmap = threshold_map(data.shape, opts.threshold, opts.second_threshold, opts.second_box)
-    whole = signed_field(data, mask, tmap)
-    lazy = SlabSignedField(data, mask, tmap)
-    assert np.array_equal(lazy[37:95], whole[37:95])
-    v1, f1 = marching_cubes_chunked(whole, 0.0, 4, 2, False)
-    v2, f2 = marching_cubes_chunked(lazy, 0.0, 4, 2, False)
-    assert np.array_equal(v1, v2) and np.array_equal(f1, f2)
+    # Cut the body by the scan's first planes, so the closing caps are exercised too.
+    data, mask = np.ascontiguousarray(data[40:]), np.ascontiguousarray(mask[40:])
+    shifted = ((box[0][0] - 40, box[0][1] - 40), box[1], box[2])
+    field = signed_field(data, mask, threshold_map(data.shape, opts.threshold, opts.second_threshold, shifted))
+    padded = -np.abs(np.pad(field, 1, mode="edge"))
+    padded[1:-1, 1:-1, 1:-1] = field
+    ref_v, ref_f, _, _ = marching_cubes(padded, 0.0, method="lewiner")
+    v, f = mask_surface(mask, slabs=3, progress=False, closed=True, grey=data,
+                        levels=grey_levels(opts.threshold, opts.second_threshold, shifted))
+    d, _ = cKDTree(ref_v - 1.0).query(v)
+    assert d.max() < 1e-4
+    assert 0 <= len(ref_v) - len(v) < 1e-3 * len(v)
+    assert closed(v, f[:, ::-1])
+    assert signed_volume(v, f) == pytest.approx(signed_volume(ref_v, ref_f), rel=1e-3)
