@@ -16,20 +16,39 @@ def components(mesh: trimesh.Trimesh) -> np.ndarray:
 
 def keep_components(mesh: trimesh.Trimesh, keep: int = 1, min_faces: int = 0,
                     min_fraction: float = 0.0) -> trimesh.Trimesh:
-    """The `keep` largest components by face count (0 = all), without those below
-    `min_faces` or `min_fraction` of the largest."""
+    """The `keep` largest bodies by enclosed volume (0 = all), without those below
+    `min_faces` or `min_fraction` of the largest's faces. A body is an outward-facing shell
+    with the inward-facing shells (cavities: negative enclosed volume) that lie in
+    its bounding box, so a hollow part keeps its inner surface."""
     if len(mesh.faces) == 0:
         return mesh
     labels = components(mesh)
-    counts = np.bincount(labels)
-    order = np.argsort(counts)[::-1]
+    n = int(labels.max()) + 1
+    if n == 1:
+        return mesh
+    counts = np.bincount(labels, minlength=n)
+    v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    tri = v[f]
+    volume = np.bincount(labels, weights=np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])),
+                         minlength=n)
+    lo = np.full((n, 3), np.inf)
+    hi = np.full((n, 3), -np.inf)
+    np.minimum.at(lo, labels, tri.min(axis=1))
+    np.maximum.at(hi, labels, tri.max(axis=1))
+    shells = np.nonzero(volume >= 0)[0]
+    cavities = np.nonzero(volume < 0)[0]
+    order = shells[np.lexsort((-counts[shells], -volume[shells]))]
     if keep > 0:
         order = order[:keep]
-    order = [c for c in order if counts[c] >= min_faces and counts[c] >= min_fraction * counts.max()]
-    if len(order) == len(counts):
+    largest = counts[shells].max() if len(shells) else 0
+    order = [c for c in order if counts[c] >= min_faces and counts[c] >= min_fraction * largest]
+    kept = list(order)
+    for c in cavities:
+        if any(np.all(lo[c] >= lo[s]) and np.all(hi[c] <= hi[s]) for s in order):
+            kept.append(c)
+    if len(kept) == n:
         return mesh
-    faces = mesh.faces[np.isin(labels, order)]
-    out = trimesh.Trimesh(mesh.vertices, faces, process=False)
+    out = trimesh.Trimesh(v, f[np.isin(labels, kept)], process=False)
     out.remove_unreferenced_vertices()
     return out
 

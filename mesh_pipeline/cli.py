@@ -51,6 +51,10 @@ def _mesh_args(p: argparse.ArgumentParser) -> None:
                    help="fill only cavities up to this volume in mm^3 (small pores), leave larger ones hollow")
     p.add_argument("--min-component", type=number(lo=0, integer=True), default=64, help="drop components below this many voxels")
     p.add_argument("--keep-largest", type=number(lo=0, integer=True), default=0, help="keep only the k largest components of the mask")
+    p.add_argument("--classes", metavar="NAME:VALUE,...",
+                   help="tissue classes by threshold, e.g. bone:226,soft:-100: a body voxel belongs to the class of "
+                        "the highest threshold it reaches, and each class is its own part (the lowest threshold "
+                        "is the body's; replaces --threshold)")
     p.add_argument("--label-volume", action="store_true", help="INPUT is a label volume (segment ids), not a scan")
     p.add_argument("--labels", help="a label volume matching the scan that splits the body into parts")
     p.add_argument("--names", help="names table for the labels (JSON {\"1\": \"Thorax\"} or CSV id,name)")
@@ -62,6 +66,9 @@ def _mesh_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--smooth", type=number(lo=0, hi=1000, integer=True), default=0, help="Taubin smoothing iterations (volume kept)")
     p.add_argument("--decimate", type=number(lo=0, hi=1, lo_open=True), default=0.25, help="keep this fraction of faces (default 0.25; 1 = none)")
     p.add_argument("--faces", type=number(lo=4, integer=True), help="decimate each part to about this many faces instead")
+    p.add_argument("--max-error", type=number(lo=0, lo_open=True), metavar="VOXELS",
+                   help="keep the faces needed for each part's Hausdorff distance to its undecimated surface to "
+                        "stay within this many voxels (of the smallest voxel edge), beyond --decimate or --faces")
     p.add_argument("--keep-components", type=number(lo=0, integer=True), default=1, help="components kept per part (0 = all)")
     p.add_argument("--density", type=number(lo=0, hi=1e5, lo_open=True, unit="kg/m^3"),
                    help="kg/m^3 of every part (default 1000, water)")
@@ -108,6 +115,12 @@ def _mesh_run(args) -> int:
                             "part, or a calibration for every voxel")
         from .density import read_calibration
         calibration = read_calibration(args.density_calibration)
+    classes = ()
+    if args.classes:
+        from .classes import parse_classes
+        if args.threshold != "otsu":
+            raise UserError("--classes sets the thresholds (the lowest is the body's); drop --threshold")
+        classes = parse_classes(args.classes)
     cuts = ()
     if args.rig:
         cuts = tuple(Cut.from_spec(c, i) for i, c in enumerate(load_rig(args.rig).cuts))
@@ -115,9 +128,10 @@ def _mesh_run(args) -> int:
         binarize=BinarizeOptions(t, args.second_threshold, parse_box(args.second_box) if args.second_box else None,
                                  args.closing, "none" if args.no_fill_holes else args.fill_holes,
                                  _fill_max(args.fill_holes_max), args.min_component, args.keep_largest),
-        labels=args.labels, names=args.names, symmetrize=args.symmetrize, sagittal_centre=args.sagittal_centre,
+        labels=args.labels, names=args.names, classes=classes, symmetrize=args.symmetrize,
+        sagittal_centre=args.sagittal_centre,
         cuts=cuts, keep_components=args.keep_components, smooth=args.smooth,
-        decimate_ratio=None if args.faces else args.decimate, decimate_faces=args.faces,
+        decimate_ratio=None if args.faces else args.decimate, decimate_faces=args.faces, max_error=args.max_error,
         density=1000.0 if args.density is None else args.density, calibration=calibration,
         workers=max(1, args.workers), bin=args.bin, surface=args.surface)
     summary = mesh_volume(args.input, args.out, opts, ROI.parse(args.slices, args.crop),

@@ -5,7 +5,14 @@ A surface of millions of faces is decimated in pieces on several processes: it i
 cut into slabs along its longest axis, each slab is decimated with its cut edges
 held (fast-simplification's preserve_border), the slabs are joined again at those
 untouched vertices, and one last pass over the joined, much smaller surface
-reaches the face count and removes the seams' fine triangles."""
+reaches the face count and removes the seams' fine triangles.
+
+With an error bound, the part keeps the faces the bound needs: it is decimated to
+the face count once, recording the order of its edge collapses, and if the
+result lies further from the undecimated surface than the bound, the longest
+prefix of those collapses that stays within it is found by bisection and
+replayed (fast-simplification's replay). The error is the one reported per
+part: distance.sampled_distance, vertices and area samples, both ways."""
 
 from __future__ import annotations
 
@@ -35,6 +42,47 @@ def decimate(mesh: trimesh.Trimesh, ratio: float | None = None, faces: int | Non
         v, f = _in_pieces(v, f, target, workers)
     v, f = _simplify(v, f, target)
     return trimesh.Trimesh(v, f, process=False)
+
+
+def decimate_within(mesh: trimesh.Trimesh, max_error: float, ratio: float | None = None,
+                    faces: int | None = None, samples: int = 500, finish=None) -> trimesh.Trimesh:
+    """Decimate toward `ratio` or `faces`, keeping as many more faces as it takes for the
+    Hausdorff distance to `mesh` to stay within `max_error` (mesh units). `finish`
+    (mesh -> mesh, e.g. the repair) is applied before each measurement, as to the result."""
+    import fast_simplification
+
+    from .distance import sampled_distance
+    finish = finish or (lambda m: m)
+    n = len(mesh.faces)
+    target = faces if faces is not None else int(round(n * (ratio if ratio is not None else 1.0)))
+    if target >= n or n < 8:
+        return finish(mesh.copy())
+    v, f = np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64)
+    _, _, collapses = fast_simplification.simplify(v, f, target_reduction=1.0 - max(target, 4) / n,
+                                                   return_collapses=True)
+
+    def after(k: int) -> trimesh.Trimesh:
+        if k == 0:
+            return finish(mesh.copy())
+        rv, rf, _ = fast_simplification.replay_simplification(v, f, collapses[:k])
+        return finish(trimesh.Trimesh(rv, rf, process=False))
+
+    def within(m: trimesh.Trimesh) -> bool:
+        return sampled_distance(mesh, m, samples, vertices=True).hausdorff <= max_error
+
+    best = after(len(collapses))
+    if within(best):
+        return best
+    lo, hi, best = 0, len(collapses), after(0)
+    # Largest k within the bound, taking the error as growing with k (it nearly does).
+    while hi - lo > max(1, len(collapses) // 256):
+        mid = (lo + hi) // 2
+        m = after(mid)
+        if within(m):
+            lo, best = mid, m
+        else:
+            hi = mid
+    return best
 
 
 def _simplify(v: np.ndarray, f: np.ndarray, target: int, keep_border: bool = False):

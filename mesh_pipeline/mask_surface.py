@@ -189,30 +189,40 @@ def _add(verts, nv, z, y, x):
 
 
 @njit(cache=True, nogil=True)
-def _field(grey, mask, z, y, x, levels):
-    """surface.signed_field at one voxel: grey minus its threshold, kept positive
-    inside the mask and negative outside (float32, as there)."""
-    t = levels[0]
+def _threshold(levels, z, y, x):
     if levels[2] <= z < levels[3] and levels[4] <= y < levels[5] and levels[6] <= x < levels[7]:
-        t = levels[1]
-    g = np.float32(grey[z, y, x]) - np.float32(t)
-    eps = np.float32(1e-3)
-    return max(g, eps) if mask[z, y, x] else min(g, -eps)
+        return levels[1]
+    return levels[0]
 
 
 @njit(cache=True, nogil=True)
 def _cross(grey, mask, levels, za, ya, xa, zb, yb, xb, shape):
-    """Where on the edge from voxel a to voxel b the surface crosses, as a fraction of
-    it: 0.5 on a mask, else where the signed field interpolates to 0 (0.5 across the
-    virtual border, whose voxels mirror the border ones as -|f|)."""
+    """Where on the edge from voxel a to voxel b (one inside the mask, one outside) the
+    surface crosses, as a fraction of it: 0.5 on a mask, else where the signed field
+    (surface.signed_field: grey minus the threshold, kept positive inside the mask and
+    negative outside) interpolates to 0; 0.5 across the virtual border, whose voxels
+    mirror the border ones as -|f|. In a band (a tissue class below the next one's
+    threshold) the threshold crossed is the one the outside voxel lies beyond."""
     nz, ny, nx = shape
     if grey.shape[0] == 0:
         return 0.5
     if not (0 <= za < nz and 0 <= ya < ny and 0 <= xa < nx and 0 <= zb < nz and 0 <= yb < ny and 0 <= xb < nx):
         return 0.5
-    fa = np.float64(_field(grey, mask, za, ya, xa, levels))
-    fb = np.float64(_field(grey, mask, zb, yb, xb, levels))
-    return fa / (fa - fb)
+    ga, gb = np.float32(grey[za, ya, xa]), np.float32(grey[zb, yb, xb])
+    inside_a = mask[za, ya, xa] != 0
+    go = gb if inside_a else ga
+    if go >= np.float32(levels[8]):
+        fa, fb = np.float32(levels[8]) - ga, np.float32(levels[8]) - gb
+    else:
+        # Each voxel against its own threshold, as binarize.threshold_map gives it.
+        fa = ga - np.float32(_threshold(levels, za, ya, xa))
+        fb = gb - np.float32(_threshold(levels, zb, yb, xb))
+    eps = np.float32(1e-3)
+    if inside_a:
+        fa, fb = max(fa, eps), min(fb, -eps)
+    else:
+        fa, fb = min(fa, -eps), max(fb, eps)
+    return np.float64(fa) / (np.float64(fa) - np.float64(fb))
 
 
 @njit(cache=True, nogil=True)
@@ -351,11 +361,14 @@ def _slab_surface(runs, closed: bool, z0: int, z1: int, grey, mask, levels) -> t
     return v, f.astype(np.int64)
 
 
-def grey_levels(threshold: float, second: float | None = None, box=None) -> np.ndarray:
+def grey_levels(threshold: float, second: float | None = None, box=None, below: float = np.inf) -> np.ndarray:
     """The thresholds mask_surface reads grey values against: `threshold`, or `second`
-    inside `box` ((z0, z1), (y0, y1), (x0, x1), voxels), as binarize.threshold_map."""
+    inside `box` ((z0, z1), (y0, y1), (x0, x1), voxels), as binarize.threshold_map; with
+    `below`, a band: the field is min(grey - threshold, below - grey), so a tissue class
+    ends where the next one's threshold begins."""
     (bz0, bz1), (by0, by1), (bx0, bx1) = box if (box is not None and second is not None) else ((0, 0),) * 3
-    return np.array([threshold, threshold if second is None else second, bz0, bz1, by0, by1, bx0, bx1], float)
+    return np.array([threshold, threshold if second is None else second, bz0, bz1, by0, by1, bx0, bx1, below],
+                    float)
 
 
 def mask_surface(mask: np.ndarray, slabs: int = 8, workers: int = 2, progress: bool = True,
@@ -377,7 +390,7 @@ def mask_surface(mask: np.ndarray, slabs: int = 8, workers: int = 2, progress: b
     m = np.ascontiguousarray(mask)
     m = m.view(np.uint8) if m.dtype == bool else (m != 0).view(np.uint8)
     if grey is None:
-        grey, levels = np.zeros((0, 0, 0), np.uint8), np.zeros(8)
+        grey, levels = np.zeros((0, 0, 0), np.uint8), grey_levels(0.0)
     elif grey.shape != mask.shape or levels is None:
         raise ValueError("grey values need the mask's shape and their levels (grey_levels)")
     if runs is None:

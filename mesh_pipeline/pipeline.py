@@ -23,7 +23,7 @@ from scan2sim.processes import worker_pool
 from . import binned, surface
 from .binarize import BinarizeOptions, binarize, check_fill_mode, threshold_map, threshold_value
 from .clean import keep_components, taubin_smooth
-from .decimate import decimate
+from .decimate import decimate, decimate_within
 from .density import Calibration, part_inertials
 from .distance import sampled_distance
 from .inertials import WATER
@@ -39,6 +39,8 @@ class MeshOptions:
     binarize: BinarizeOptions = BinarizeOptions()
     labels: str | None = None
     """A label volume matching the scan (same shape before the ROI), splitting the body into parts."""
+    classes: tuple = ()
+    """Tissue classes (classes.TissueClass, highest threshold first): each its own part."""
     names: str | None = None
     symmetrize: str | None = None
     """'R' or 'L': the side to keep and mirror; None = no mirroring."""
@@ -48,6 +50,9 @@ class MeshOptions:
     smooth: int = 0
     decimate_ratio: float | None = 0.25
     decimate_faces: int | None = None
+    max_error: float | None = None
+    """Largest Hausdorff distance (voxels) decimation may move a part from its undecimated
+    surface: the part keeps the faces that takes, beyond the ratio or face count."""
     density: float = WATER
     calibration: Calibration | None = None
     """Grey value -> kg/m^3: masses and inertia tensors from each part's voxels instead of `density`."""
@@ -56,6 +61,8 @@ class MeshOptions:
     error_samples: int = 500
     bin: int = 1
     """Mesh N x N x N blocks of the thresholded scan (the binned route, streamed); 1 = full resolution."""
+    voxel_m: float = 0.0
+    """The smallest voxel edge (m), set from the scan: --max-error's voxel."""
     surface: str = "grey"
     """'grey': sub-voxel surface from the grey values where they agree with the mask;
     'mask': the mask's own surface (mask_surface: compiled, vertices at voxel-edge midpoints)."""
@@ -96,6 +103,10 @@ class Summary:
     density_calibration: dict | None = None
     surface: str = "grey"
     """How the surface was placed: 'grey' (sub-voxel, from the grey values) or 'mask'."""
+    classes: dict | None = None
+    """Tissue classes, name -> threshold, when --classes split the body."""
+    max_error_voxels: float | None = None
+    """The decimation's bound on each part's Hausdorff distance (voxels of the smallest edge), if any."""
 
     def to_json(self) -> str:
         return json.dumps(asdict(self), indent=1) + "\n"
@@ -136,6 +147,18 @@ def _check_binned(vol: Volume, opts: MeshOptions) -> None:
     if unsupported:
         raise UserError(f"--bin {opts.bin} meshes the whole body as one part and cannot be combined with "
                         f"{', '.join(unsupported)}; drop --bin (full resolution) or those options")
+
+
+def check_classes(opts: MeshOptions, kind: str | None) -> None:
+    if not opts.classes:
+        return
+    used = [what for what, on in (("--labels", opts.labels is not None), ("--bin", opts.bin > 1),
+                                  ("--second-threshold", opts.binarize.second_threshold is not None),
+                                  ("--rig cuts", bool(opts.cuts)), ("--symmetrize", opts.symmetrize is not None),
+                                  ("a label volume as input", kind == "labels")) if on]
+    if used:
+        raise UserError(f"--classes splits the body by grey value and cannot be combined with {', '.join(used)}; "
+                        "drop one of them")
 
 
 def check_surface(opts: MeshOptions) -> None:
@@ -182,10 +205,16 @@ def surfaces_from_volume(vol: Volume, opts: MeshOptions, roi: ROI = ROI(), progr
         field = None if on_mask else surface.mask_field(mask)
         t = None
     else:
-        t = threshold_value(vol.data, opts.binarize.threshold)
+        t = opts.classes[-1].threshold if opts.classes else threshold_value(vol.data, opts.binarize.threshold)
         bopts = BinarizeOptions(**{**asdict(opts.binarize), "threshold": t})
         mask = binarize(vol.data, bopts, where=vol.source, spacing=vol.spacing)
         tmap = threshold_map(vol.data.shape, t, bopts.second_threshold, bopts.second_box)
+        if opts.classes:
+            meshes = class_surfaces(vol, mask, opts, progress)
+            inertials = {} if cal is None else part_inertials(
+                vol.data, mask, _class_labels(vol, mask, opts), {k + 1: c.name for k, c in enumerate(opts.classes)},
+                vol.spacing, cal)
+            return meshes, {n: k + 1 for k, c in enumerate(opts.classes) for n in [c.name] if n in meshes}, t, inertials
         labels, names = _labels_for(vol, opts, roi)
         if labels is None and not (opts.cuts or opts.symmetrize):
             # The one-body route: the compiled surface of the mask, its vertices placed by the
@@ -215,6 +244,33 @@ def surfaces_from_volume(vol: Volume, opts: MeshOptions, roi: ROI = ROI(), progr
     return meshes, {v: k for k, v in names.items()}, t, inertials
 
 
+def _class_labels(vol: Volume, mask: np.ndarray, opts: MeshOptions) -> np.ndarray:
+    from .classes import class_labels
+    return class_labels(vol.data, opts.classes, mask)
+
+
+def class_surfaces(vol: Volume, mask: np.ndarray, opts: MeshOptions, progress: bool) -> dict[str, trimesh.Trimesh]:
+    """One closed surface per tissue class: the compiled surface of its voxels, each
+    vertex where the grey value crosses the class's band (its threshold, or the next
+    class's), so neighbouring classes meet on the same faces."""
+    from .mask_surface import grey_levels, mask_surface
+    labels = _class_labels(vol, mask, opts)
+    out = {}
+    for k, c in enumerate(tqdm(opts.classes, desc="class surfaces", unit="class", file=sys.stderr,
+                               disable=not progress)):
+        mine = labels == k + 1
+        if not mine.any():
+            continue
+        below = opts.classes[k - 1].threshold if k > 0 else np.inf
+        grey = {} if opts.surface == "mask" else dict(grey=np.asarray(vol.data), levels=grey_levels(
+            c.threshold, below=below))
+        v, f = mask_surface(mine, max(opts.slabs, 2 * opts.workers), opts.workers, False, closed=True, **grey)
+        out[c.name] = surface.to_trimesh(v, f, vol.spacing)
+    if not out:
+        raise UserError("no voxel of the body reaches any --classes threshold; check the class values")
+    return out
+
+
 def finish_part(name: str, mesh: trimesh.Trimesh, opts: MeshOptions,
                 workers: int = 1) -> tuple[trimesh.Trimesh, float, float, int]:
     """clean -> smooth -> decimate (on `workers` processes) -> repair; returns the part,
@@ -224,9 +280,13 @@ def finish_part(name: str, mesh: trimesh.Trimesh, opts: MeshOptions,
     if opts.smooth > 0:
         mesh = taubin_smooth(mesh, opts.smooth)
     reference = mesh
-    if opts.decimate_ratio is not None or opts.decimate_faces is not None:
-        mesh = decimate(mesh, opts.decimate_ratio, opts.decimate_faces, workers)
-    mesh = repair(mesh, name)
+    if opts.max_error is not None and (opts.decimate_ratio is not None or opts.decimate_faces is not None):
+        mesh = decimate_within(mesh, opts.max_error * opts.voxel_m, opts.decimate_ratio, opts.decimate_faces,
+                               opts.error_samples, lambda m: repair(m, name))
+    else:
+        if opts.decimate_ratio is not None or opts.decimate_faces is not None:
+            mesh = decimate(mesh, opts.decimate_ratio, opts.decimate_faces, workers)
+        mesh = repair(mesh, name)
     # Not trimesh's closest point, which is many times slower on a full-resolution
     # reference; this is exact to rounding on the same kind of samples (vertices and area).
     err = sampled_distance(reference, mesh, opts.error_samples, vertices=True)
@@ -269,11 +329,13 @@ def mesh_volume(input_path: str | Path, out: str | Path, opts: MeshOptions = Mes
     """Run the whole chain and write `out`/NAME.stl + summary.json (all or nothing)."""
     inputs = [input_path, opts.labels, opts.names, opts.calibration.source if opts.calibration else None]
     check_surface(opts)
+    check_classes(opts, kind)
     out = check_output(out, "parts", inputs, force)
     vol = read_volume(input_path, roi, spacing=spacing, kind=kind, progress=progress, lazy=opts.bin > 1)
     meshes, ids, t, inertials = surfaces_from_volume(vol, opts, roi, progress)
     spacing, shape = list(vol.spacing), list(vol.data.shape)
     del vol  # the scan is not needed past its surfaces: its memory goes before decimation
+    opts = replace(opts, voxel_m=float(min(spacing)))
     if opts.bin > 1 and opts.decimate_ratio is not None:
         # A binned surface has about 1/N^2 of the full-resolution faces: the ratio stays one of those.
         opts = replace(opts, decimate_ratio=min(1.0, opts.decimate_ratio * opts.bin ** 2))
@@ -282,7 +344,9 @@ def mesh_volume(input_path: str | Path, out: str | Path, opts: MeshOptions = Mes
     summary = Summary(str(input_path), spacing, shape, None if cal else opts.density, t,
                       fill_holes=check_fill_mode(opts.binarize.fill_holes),
                       fill_holes_max_m3=opts.binarize.fill_holes_max,
-                      density_calibration=cal.to_json() if cal else None, surface=opts.surface)
+                      density_calibration=cal.to_json() if cal else None, surface=opts.surface,
+                      max_error_voxels=opts.max_error,
+                      classes={c.name: c.threshold for c in opts.classes} or None)
     stems = unique_stems(done)
     with output_dir(out, "parts", inputs, force) as stage:
         for name, (mesh, h, e, before) in done.items():

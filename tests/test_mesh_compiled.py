@@ -231,3 +231,79 @@ def test_area_samples_lie_on_the_surface_uniformly():
     # The two 2 x 4 faces hold 16 of the 28 units of area.
     share = np.isclose(np.abs(pts[:, 0]), 0.5).mean()
     assert share == pytest.approx(16 / 28, abs=0.01)
+
+
+def test_max_error_bounds_every_parts_hausdorff(scan, tmp_path):
+    """`--max-error`: each part keeps the faces its bound needs; without it the same
+    decimation moves some part further."""
+    truth = json.loads((scan / "truth.json").read_text())
+    box = ",".join(f"{a}:{b}" for a, b in truth["wing_box_zyx"])
+    common = [str(scan / "scan"), "--threshold", str(truth["threshold"]), "--second-threshold",
+              str(truth["wing_threshold"]), "--second-box", box, "--labels", str(scan / "labels.npz"),
+              "--names", str(scan / "names.json"), "--decimate", "0.03"]
+    runs_ = {}
+    for name, extra in (("free", []), ("bound", ["--max-error", "0.5"])):
+        assert main(["mesh", *common, *extra, "--out", str(tmp_path / name)]) == 0
+        runs_[name] = {p["name"]: p for p in json.loads((tmp_path / name / "summary.json").read_text())["parts"]}
+    voxel = truth["voxel_size_m"]
+    assert json.loads((tmp_path / "bound" / "summary.json").read_text())["max_error_voxels"] == 0.5
+    assert any(p["hausdorff_m"] > 0.5 * voxel for p in runs_["free"].values())
+    for name, p in runs_["bound"].items():
+        assert p["watertight"] and p["hausdorff_m"] <= 0.5 * voxel * (1 + 1e-9), name
+        assert p["faces"] >= runs_["free"][name]["faces"] - 4, name
+
+
+def test_tissue_classes_make_their_own_parts(tmp_path, capsys):
+    """`--classes`: a bone block inside a soft-tissue block, each its own closed part,
+    meeting at shared faces; bad class lists give one sentence."""
+    import trimesh
+    vol = np.zeros((40, 40, 40), np.int16) - 1000
+    vol[5:35, 5:35, 5:35] = 40      # soft tissue
+    vol[12:28, 12:28, 12:28] = 700  # bone inside it
+    np.save(tmp_path / "ct.npy", vol)
+    out = tmp_path / "parts"
+    assert main(["mesh", str(tmp_path / "ct.npy"), "--voxel-size", "0.5mm", "--classes", "soft:-100,bone:226",
+                 "--decimate", "1", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["classes"] == {"bone": 226.0, "soft": -100.0}
+    parts = {p["name"]: p for p in summary["parts"]}
+    assert set(parts) == {"bone", "soft"} and all(p["watertight"] for p in parts.values())
+    voxel = 0.5e-3 ** 3
+    # Each face lies where the grey value crosses its threshold between the two levels:
+    # the bone's at 226 between 700 and 40, the body's at -100 between 40 and -1000.
+    bone_edge = 15 + 2 * (700 - 226) / (700 - 40)
+    body_edge = 29 + 2 * (40 + 100) / (40 + 1000)
+    assert parts["bone"]["volume_m3"] == pytest.approx(bone_edge ** 3 * voxel, rel=0.02)
+    assert parts["soft"]["volume_m3"] == pytest.approx((body_edge ** 3 - bone_edge ** 3) * voxel, rel=0.02)
+    bone, soft = (trimesh.load(out / parts[n]["file"]) for n in ("bone", "soft"))
+    # The soft part is a shell whose inner face is the bone's surface: together, the body.
+    assert soft.volume + bone.volume == pytest.approx(body_edge ** 3 * voxel, rel=0.02)
+    inner = soft.vertices[np.linalg.norm(soft.vertices - soft.vertices.mean(0), axis=1) < 0.5e-3 * 12]
+    assert len(inner) and np.isin(np.round(inner, 12).view(np.dtype((np.void, 24))),
+                                  np.round(bone.vertices, 12).view(np.dtype((np.void, 24)))).all()
+    capsys.readouterr()
+    for classes, words in (("bone", "NAME:VALUE"), ("bone:1,bone:2", "twice"), ("a:1,b:1", "same threshold"),
+                           ("bone:x", "not a finite number")):
+        assert main(["mesh", str(tmp_path / "ct.npy"), "--voxel-size", "0.5mm", "--classes", classes,
+                     "--out", str(tmp_path / "bad")]) == 2
+        err = capsys.readouterr().err
+        assert words in err and len(err.strip().splitlines()) == 1, err
+    assert main(["mesh", str(tmp_path / "ct.npy"), "--voxel-size", "0.5mm", "--classes", "bone:226",
+                 "--threshold", "100", "--out", str(tmp_path / "bad")]) == 2
+    assert not (tmp_path / "bad").exists()
+
+
+def test_keep_components_keeps_a_hollow_bodys_cavity():
+    import trimesh
+
+    from scan2sim.mesh_pipeline.clean import keep_components
+    outer = trimesh.creation.box((4, 4, 4))
+    cavity = trimesh.creation.box((2, 2, 2))
+    cavity.invert()
+    speck = trimesh.creation.box((0.5, 0.5, 0.5))
+    speck.apply_translation((5, 0, 0))
+    inner_speck = trimesh.creation.box((0.2, 0.2, 0.2))  # a solid fleck inside the cavity: a body of its own
+    both = trimesh.util.concatenate([outer, cavity, speck, inner_speck])
+    kept = keep_components(both, keep=1)
+    assert kept.volume == pytest.approx(64 - 8)
+    assert len(kept.faces) == len(outer.faces) + len(cavity.faces)
