@@ -23,7 +23,7 @@ PIECES_FROM = 1_000_000
 """Faces from which a decimation with workers > 1 runs in pieces."""
 PIECES_PER_WORKER = 2
 """Pieces each worker decimates in turn: smaller pieces hold less of fast-simplification's
-memory (about 300 bytes a face) at a time."""
+memory at a time (docs/performance.md)."""
 PIECE_SHARE = 1.5
 """Each piece keeps this many times its share of the final face count, for the last pass to choose from."""
 

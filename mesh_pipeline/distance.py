@@ -53,7 +53,7 @@ def _one_way(a: trimesh.Trimesh, b: trimesh.Trimesh, samples: int, seed: int, k:
     v, f = np.asarray(b.vertices, float), np.asarray(b.faces)
     centroids = (v[f[:, 0]] + v[f[:, 1]] + v[f[:, 2]]) / 3.0
     k = min(k, len(f))
-    # An unbalanced tree builds about 3 x faster on a multi-million-face surface and queries as fast.
+    # An unbalanced tree builds several times faster on a multi-million-face surface and queries as fast.
     tree = cKDTree(centroids, balanced_tree=False, compact_nodes=False)
     del centroids
     _, near = tree.query(pts, k=k, workers=-1)

@@ -209,43 +209,52 @@ def touches_border(runs: Runs, labels: np.ndarray, n: int, planar: bool = False)
     return out
 
 
+def _components(mask: np.ndarray, value: bool, connectivity: int, planar: bool = False):
+    """(runs of `value`, component of each run, count, voxels per component), or None for no run."""
+    runs = find_runs(mask, value)
+    if len(runs) == 0:
+        return None
+    labels, n = label_runs(runs, connectivity, planar)
+    return runs, labels, n, sizes(runs, labels, n)
+
+
+def _set(mask: np.ndarray, runs: Runs, labels: np.ndarray, chosen: np.ndarray, value: bool) -> int:
+    """Set the voxels of the chosen components to `value`; how many components."""
+    if chosen.any():
+        paint(mask, runs, chosen[labels], value)
+    return int(chosen.sum())
+
+
 def fill_enclosed(mask: np.ndarray, max_voxels: float | None = None, planar: bool = False) -> int:
     """Fill, in place, every background cavity that cannot reach the volume's border
     (6-connected background), or only those of at most `max_voxels`; planar: each z
     plane on its own (4-connected background, as scipy's binary_fill_holes in 2-D).
     Returns the number of cavities filled."""
-    runs = find_runs(mask, False)
-    if len(runs) == 0:
+    found = _components(mask, False, 6, planar)
+    if found is None:
         return 0
-    labels, n = label_runs(runs, 6, planar)
+    runs, labels, n, voxels = found
     fill = ~touches_border(runs, labels, n, planar)
     if max_voxels is not None:
-        fill &= sizes(runs, labels, n) <= max_voxels
-    if fill.any():
-        paint(mask, runs, fill[labels], True)
-    return int(fill.sum())
+        fill &= voxels <= max_voxels
+    return _set(mask, runs, labels, fill, True)
 
 
 def remove_small(mask: np.ndarray, min_voxels: int, connectivity: int = 26) -> int:
     """Clear, in place, the components of fewer than `min_voxels` voxels. Returns how many."""
-    runs = find_runs(mask, True)
-    if len(runs) == 0:
+    found = _components(mask, True, connectivity)
+    if found is None:
         return 0
-    labels, n = label_runs(runs, connectivity)
-    small = sizes(runs, labels, n) < min_voxels
-    if small.any():
-        paint(mask, runs, small[labels], False)
-    return int(small.sum())
+    runs, labels, _, voxels = found
+    return _set(mask, runs, labels, voxels < min_voxels, False)
 
 
 def keep_largest(mask: np.ndarray, k: int, connectivity: int = 26) -> None:
     """Keep, in place, only the `k` largest components (ties: the one met first in z, y, x order)."""
-    runs = find_runs(mask, True)
-    if len(runs) == 0:
+    found = _components(mask, True, connectivity)
+    if found is None:
         return
-    labels, n = label_runs(runs, connectivity)
-    order = np.argsort(-sizes(runs, labels, n), kind="stable")
+    runs, labels, n, voxels = found
     drop = np.ones(n, bool)
-    drop[order[:k]] = False
-    if drop.any():
-        paint(mask, runs, drop[labels], False)
+    drop[np.argsort(-voxels, kind="stable")[:k]] = False
+    _set(mask, runs, labels, drop, False)
