@@ -725,8 +725,9 @@ def signal_cases():
     slow_mesh = ["mesh", "big.npy", "--voxel-size", "20um", "--out", "out", "--workers", "2", "--decimate", "0.5"]
 
     def big_scan(cwd: Path):
-        z, y, x = np.mgrid[:96, :96, :96]
-        np.save(cwd / "big.npy", (((z - 48) ** 2 + (y - 48) ** 2 + (x - 48) ** 2 < 40 ** 2) * 200).astype(np.uint8))
+        # Big enough that meshing it outlasts the last signal (1.5 s) with room to spare.
+        z, y, x = np.ogrid[:320, :320, :320]
+        np.save(cwd / "big.npy", (((z - 160) ** 2 + (y - 160) ** 2 + (x - 160) ** 2 < 150 ** 2) * 200).astype(np.uint8))
     for when in (0.05, 0.5, 1.5):
         c.append(Case("signals", f"mesh-sigint-{when}s", slow_mesh, 130, "interrupted", big_scan,
                       signal_after=(when, signal.SIGINT), limit=30, check=_mesh_workers_gone))
