@@ -384,7 +384,7 @@ def mask_surface(mask: np.ndarray, slabs: int = 8, workers: int = 2, progress: b
     moves along its edge to where surface.signed_field crosses 0, as Lewiner's on that
     field puts it: the mask decides the topology, the grey values the position."""
     from .runs import find_runs
-    from .surface import slab_bounds, weld
+    from .slabs import slab_bounds, weld
     if mask.ndim != 3:
         raise ValueError(f"expected a 3-D mask, got shape {mask.shape}")
     m = np.ascontiguousarray(mask)

@@ -21,6 +21,8 @@ from scan2sim.progress import tqdm
 from scan2sim.errors import UserError
 from scan2sim.processes import worker_pool
 
+from .slabs import slab_bounds, weld
+
 # Fork children inherit the arrays here instead of receiving pickled copies.
 _SHARED: dict = {}
 
@@ -97,33 +99,6 @@ def _slab_job(z0: int, z1: int):
     verts, faces = _mc(block, level, _SHARED.get("backend", "lewiner"))
     verts[:, 0] += z0
     return verts, faces
-
-
-def slab_bounds(nz: int, slabs: int) -> list[tuple[int, int]]:
-    """[(z0, z1)] cube ranges: slab k holds voxel planes z0..z1 inclusive, neighbours share z1."""
-    slabs = max(1, min(slabs, nz - 1))
-    edges = np.linspace(0, nz - 1, slabs + 1).round().astype(int)
-    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
-
-
-def weld(parts: list[tuple[np.ndarray, np.ndarray]], planes: list[int]) -> tuple[np.ndarray, np.ndarray]:
-    """Concatenate slab meshes and merge vertices lying on the shared planes."""
-    verts = np.concatenate([p[0] for p in parts]) if parts else np.empty((0, 3))
-    offsets = np.cumsum([0] + [len(p[0]) for p in parts])
-    faces = np.concatenate([p[1] + o for p, o in zip(parts, offsets[:-1])]) if parts else np.empty((0, 3), int)
-    if len(verts) == 0:
-        return verts, faces
-    on_plane = np.isin(verts[:, 0], np.asarray(planes, dtype=float))
-    idx = np.nonzero(on_plane)[0]
-    remap = np.arange(len(verts))
-    if len(idx):
-        _, first, inverse = np.unique(verts[idx], axis=0, return_index=True, return_inverse=True)
-        remap[idx] = idx[first][inverse.ravel()]
-    faces = remap[faces]
-    used = np.zeros(len(verts), bool)
-    used[faces.ravel()] = True
-    new_index = np.cumsum(used) - 1
-    return verts[used], new_index[faces]
 
 
 def marching_cubes_chunked(field: np.ndarray, level: float, slabs: int = 2, workers: int = 2,
