@@ -58,10 +58,11 @@ def parse_box(text: str) -> Box:
     """`z0:z1,y0:y1,x0:x1`."""
     try:
         parts = [tuple(int(v) for v in p.split(":")) for p in text.split(",")]
-        if len(parts) != 3 or any(len(p) != 2 or p[0] >= p[1] for p in parts):
+        if len(parts) != 3 or any(len(p) != 2 or p[0] >= p[1] or p[0] < 0 for p in parts):
             raise ValueError
     except ValueError:
-        raise UserError(f"--second-box: cannot read {text!r}; write z0:z1,y0:y1,x0:x1 in voxels") from None
+        raise UserError(f"--second-box: cannot read {text!r}; write z0:z1,y0:y1,x0:x1 in voxels, "
+                        "0 <= start < stop") from None
     return tuple(parts)  # type: ignore[return-value]
 
 

@@ -18,8 +18,8 @@ def keep_components(mesh: trimesh.Trimesh, keep: int = 1, min_faces: int = 0,
                     min_fraction: float = 0.0) -> trimesh.Trimesh:
     """The `keep` largest bodies by enclosed volume (0 = all), without those below
     `min_faces` or `min_fraction` of the largest's faces. A body is an outward-facing shell
-    with the inward-facing shells (cavities: negative enclosed volume) that lie in
-    its bounding box, so a hollow part keeps its inner surface."""
+    with its cavities (inward-facing shells, of negative enclosed volume), each cavity
+    the smallest shell's whose box holds it: a hollow part keeps its inner surface."""
     if len(mesh.faces) == 0:
         return mesh
     labels = components(mesh)
@@ -36,16 +36,22 @@ def keep_components(mesh: trimesh.Trimesh, keep: int = 1, min_faces: int = 0,
     np.minimum.at(lo, labels, tri.min(axis=1))
     np.maximum.at(hi, labels, tri.max(axis=1))
     shells = np.nonzero(volume >= 0)[0]
-    cavities = np.nonzero(volume < 0)[0]
-    order = shells[np.lexsort((-counts[shells], -volume[shells]))]
+    # Each cavity belongs to the smallest shell whose box holds its box.
+    owner = np.full(n, -1)
+    owner[shells] = shells
+    size = np.prod(hi - lo, axis=1)
+    for c in np.nonzero(volume < 0)[0]:
+        around = shells[np.all(lo[shells] <= lo[c], axis=1) & np.all(hi[shells] >= hi[c], axis=1)]
+        if len(around):
+            owner[c] = around[np.argmin(size[around])]
+    body_faces = np.bincount(owner[owner >= 0], weights=counts[owner >= 0], minlength=n)
+    body_volume = np.bincount(owner[owner >= 0], weights=volume[owner >= 0], minlength=n)
+    order = shells[np.lexsort((-body_faces[shells], -body_volume[shells]))]
     if keep > 0:
         order = order[:keep]
-    largest = counts[shells].max() if len(shells) else 0
-    order = [c for c in order if counts[c] >= min_faces and counts[c] >= min_fraction * largest]
-    kept = list(order)
-    for c in cavities:
-        if any(np.all(lo[c] >= lo[s]) and np.all(hi[c] <= hi[s]) for s in order):
-            kept.append(c)
+    largest = body_faces[shells].max() if len(shells) else 0
+    order = [b for b in order if body_faces[b] >= min_faces and body_faces[b] >= min_fraction * largest]
+    kept = np.nonzero(np.isin(owner, order))[0]
     if len(kept) == n:
         return mesh
     out = trimesh.Trimesh(v, f[np.isin(labels, kept)], process=False)

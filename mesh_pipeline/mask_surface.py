@@ -38,8 +38,10 @@ def _edges() -> list[tuple[int, int]]:
     return [(k, a) for k in range(8) for a in range(3) if not k & _BIT[a]]
 
 
-def _case_table() -> tuple[np.ndarray, np.ndarray]:
-    """(triangles as edge indices, (256, 12, 3) padded with -1; triangle count per case)."""
+def _case_table(join: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """(triangles as edge indices, (256, 12, 3) padded with -1; triangle count per case).
+    join: two inside corners on a face diagonal are joined across it; else the outside
+    ones are (the table a neighbouring class uses, so the two cut the face alike)."""
     edges = _edges()
     edge_of = {}
     for e, (k, a) in enumerate(edges):
@@ -69,7 +71,7 @@ def _case_table() -> tuple[np.ndarray, np.ndarray]:
                 segments = [(side_edge[cross[0]], side_edge[cross[1]], ring[(cross[0] + 1) % 4])]
             elif len(cross) == 4:
                 # Two inside corners on a diagonal: cut off each outside corner.
-                segments = [(side_edge[(j - 1) % 4], side_edge[j], ring[j]) for j in range(4) if not f[j]]
+                segments = [(side_edge[(j - 1) % 4], side_edge[j], ring[j]) for j in range(4) if f[j] != join]
             else:
                 segments = []
             for p, q, corner in segments:
@@ -128,7 +130,7 @@ def _triangulate(loop: list[int], face_edges: list[set[int]]) -> list[tuple[int,
     return tris
 
 
-TABLE, COUNT = _case_table()
+TABLES = {True: _case_table(True), False: _case_table(False)}
 _EDGES = np.array(_edges(), np.int64)
 
 
@@ -209,10 +211,17 @@ def _cross(grey, mask, levels, za, ya, xa, zb, yb, xb, shape):
     if not (0 <= za < nz and 0 <= ya < ny and 0 <= xa < nx and 0 <= zb < nz and 0 <= yb < ny and 0 <= xb < nx):
         return 0.5
     ga, gb = np.float32(grey[za, ya, xa]), np.float32(grey[zb, yb, xb])
+    if np.isnan(ga) or np.isnan(gb):
+        return 0.5
     inside_a = mask[za, ya, xa] != 0
     go = gb if inside_a else ga
     if go >= np.float32(levels[8]):
-        fa, fb = np.float32(levels[8]) - ga, np.float32(levels[8]) - gb
+        # Beyond the band: the outside voxel's class begins at the highest threshold it reaches.
+        thr = np.float32(levels[8])
+        for k in range(10, 10 + int(levels[9])):
+            if go >= np.float32(levels[k]):
+                thr = np.float32(levels[k])
+        fa, fb = thr - ga, thr - gb
     else:
         # Each voxel against its own threshold, as binarize.threshold_map gives it.
         fa = ga - np.float32(_threshold(levels, za, ya, xa))
@@ -354,26 +363,30 @@ _SPREAD = np.array([sum(((b >> r) & 1) << (2 * r) for r in range(4)) for b in ra
 """Row bits (z, y), (z, y + 1), (z + 1, y), (z + 1, y + 1) at x as the cube's corner bits at dx = 0."""
 
 
-def _slab_surface(runs, closed: bool, z0: int, z1: int, grey, mask, levels) -> tuple[np.ndarray, np.ndarray]:
-    v, f = _slab(runs.offsets, runs.x0, runs.x1, runs.shape, closed, z0, z1, TABLE, COUNT, _EDGES, _SPREAD,
+def _slab_surface(runs, closed: bool, z0: int, z1: int, grey, mask, levels, join: bool):
+    table, count = TABLES[join]
+    v, f = _slab(runs.offsets, runs.x0, runs.x1, runs.shape, closed, z0, z1, table, count, _EDGES, _SPREAD,
                  grey, mask, levels)
     v[:, 0] += z0
     return v, f.astype(np.int64)
 
 
-def grey_levels(threshold: float, second: float | None = None, box=None, below: float = np.inf) -> np.ndarray:
+def grey_levels(threshold: float, second: float | None = None, box=None, above=()) -> np.ndarray:
     """The thresholds mask_surface reads grey values against: `threshold`, or `second`
-    inside `box` ((z0, z1), (y0, y1), (x0, x1), voxels), as binarize.threshold_map; with
-    `below`, a band: the field is min(grey - threshold, below - grey), so a tissue class
-    ends where the next one's threshold begins."""
+    inside `box` ((z0, z1), (y0, y1), (x0, x1), voxels), as binarize.threshold_map. With
+    `above` (the thresholds of the tissue classes above this one), a band: toward a
+    voxel of a higher class the surface lies where the grey value crosses that class's
+    threshold, where that class's own surface lies too."""
     (bz0, bz1), (by0, by1), (bx0, bx1) = box if (box is not None and second is not None) else ((0, 0),) * 3
-    return np.array([threshold, threshold if second is None else second, bz0, bz1, by0, by1, bx0, bx1, below],
-                    float)
+    up = sorted(float(t) for t in above)
+    below = up[0] if up else np.inf
+    return np.array([threshold, threshold if second is None else second, bz0, bz1, by0, by1, bx0, bx1, below,
+                     len(up), *up], float)
 
 
 def mask_surface(mask: np.ndarray, slabs: int = 8, workers: int = 2, progress: bool = True,
                  closed: bool = False, runs=None, grey: np.ndarray | None = None,
-                 levels: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                 levels: np.ndarray | None = None, join: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Vertices (z, y, x, voxel units) and faces of the boundary of `mask`, with the
     vertices skimage's marching cubes at level 0.5 gives. Open where the mask meets
     the volume's border, as skimage's is, or closed there (`closed`: the volume is
@@ -382,7 +395,10 @@ def mask_surface(mask: np.ndarray, slabs: int = 8, workers: int = 2, progress: b
 
     With `grey` (the scan, same shape) and its `levels` (grey_levels), each vertex
     moves along its edge to where surface.signed_field crosses 0, as Lewiner's on that
-    field puts it: the mask decides the topology, the grey values the position."""
+    field puts it: the mask decides the topology, the grey values the position.
+    `join`: the case table's rule on faces with a diagonal of inside corners; a part
+    meshed beside another (tissue classes) takes the opposite rule to its neighbour's,
+    so the two cut those faces alike."""
     from .runs import find_runs
     from .slabs import slab_bounds, weld
     if mask.ndim != 3:
@@ -393,6 +409,11 @@ def mask_surface(mask: np.ndarray, slabs: int = 8, workers: int = 2, progress: b
         grey, levels = np.zeros((0, 0, 0), np.uint8), grey_levels(0.0)
     elif grey.shape != mask.shape or levels is None:
         raise ValueError("grey values need the mask's shape and their levels (grey_levels)")
+    else:
+        grey = np.asarray(grey)
+        if not grey.dtype.isnative:
+            # A big-endian scan (an ImageJ TIFF, a .npy written so): numba reads native order only.
+            grey = grey.astype(grey.dtype.newbyteorder("="))
     if runs is None:
         runs = find_runs(m, True)
     sh = 1 if closed else 0
@@ -401,7 +422,7 @@ def mask_surface(mask: np.ndarray, slabs: int = 8, workers: int = 2, progress: b
         return np.empty((0, 3)), np.empty((0, 3), np.int64)
     bounds = [(a - sh, b - sh) for a, b in slab_bounds(planes, slabs)]
     with ThreadPoolExecutor(max(1, workers)) as pool:
-        futures = [pool.submit(_slab_surface, runs, closed, a, b, grey, m, levels) for a, b in bounds]
+        futures = [pool.submit(_slab_surface, runs, closed, a, b, grey, m, levels, join) for a, b in bounds]
         parts = [f.result() for f in tqdm(futures, desc="marching cubes (mask)", unit="slab",
                                            file=sys.stderr, disable=not progress)]
     return weld(parts, [a for a, _ in bounds[1:]])

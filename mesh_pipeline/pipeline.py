@@ -190,6 +190,7 @@ def surfaces_from_volume(vol: Volume, opts: MeshOptions, roi: ROI = ROI(), progr
     if cal is not None:
         _check_calibration(vol, opts)
     check_surface(opts)
+    check_classes(opts, vol.kind)
     on_mask = opts.surface == "mask"
     if binned.check_bin(opts.bin) > 1:
         _check_binned(vol, opts)
@@ -261,10 +262,12 @@ def class_surfaces(vol: Volume, mask: np.ndarray, opts: MeshOptions, progress: b
         mine = labels == k + 1
         if not mine.any():
             continue
-        below = opts.classes[k - 1].threshold if k > 0 else np.inf
         grey = {} if opts.surface == "mask" else dict(grey=np.asarray(vol.data), levels=grey_levels(
-            c.threshold, below=below))
-        v, f = mask_surface(mine, max(opts.slabs, 2 * opts.workers), opts.workers, False, closed=True, **grey)
+            c.threshold, above=[h.threshold for h in opts.classes[:k]]))
+        # The highest class joins its diagonal corners, the others split theirs, so a class
+        # and the one above it cut an ambiguous face alike (two lower ones may leave a sliver).
+        v, f = mask_surface(mine, max(opts.slabs, 2 * opts.workers), opts.workers, False, closed=True,
+                            join=k == 0, **grey)
         out[c.name] = surface.to_trimesh(v, f, vol.spacing)
     if not out:
         raise UserError("no voxel of the body reaches any --classes threshold; check the class values")

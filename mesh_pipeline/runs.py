@@ -93,7 +93,7 @@ def _as_bytes(mask: np.ndarray) -> np.ndarray:
     if mask.ndim != 3:
         raise ValueError(f"expected a 3-D mask, got shape {mask.shape}")
     m = np.ascontiguousarray(mask)
-    return m.view(np.uint8) if m.dtype == bool else m.astype(np.uint8)
+    return m.view(np.uint8) if m.dtype == bool else (m != 0).view(np.uint8)
 
 
 def find_runs(mask: np.ndarray, value: bool = True) -> Runs:
@@ -210,7 +210,10 @@ def touches_border(runs: Runs, labels: np.ndarray, n: int, planar: bool = False)
 
 
 def _components(mask: np.ndarray, value: bool, connectivity: int, planar: bool = False):
-    """(runs of `value`, component of each run, count, voxels per component), or None for no run."""
+    """(runs of `value`, component of each run, count, voxels per component), or None for
+    no run; `mask` is changed in place later, so it must be a C-contiguous bool array."""
+    if not mask.flags.c_contiguous or mask.dtype != bool:
+        raise ValueError("the mask is changed in place: pass a C-contiguous bool array")
     runs = find_runs(mask, value)
     if len(runs) == 0:
         return None

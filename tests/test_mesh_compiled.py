@@ -307,3 +307,76 @@ def test_keep_components_keeps_a_hollow_bodys_cavity():
     kept = keep_components(both, keep=1)
     assert kept.volume == pytest.approx(64 - 8)
     assert len(kept.faces) == len(outer.faces) + len(cavity.faces)
+
+
+def test_a_cavity_goes_with_the_body_around_it():
+    """A hollow speck inside a hollow body's cavity is a body of its own: with keep=1 its
+    cavity goes with it, not with the big body; keep=2 keeps both, four shells."""
+    import trimesh
+
+    from scan2sim.mesh_pipeline.clean import keep_components
+
+    def hollow(outer, inner, at=(0, 0, 0)):
+        a, b = trimesh.creation.box((outer,) * 3), trimesh.creation.box((inner,) * 3)
+        b.invert()
+        m = trimesh.util.concatenate([a, b])
+        m.apply_translation(at)
+        return m
+    both = trimesh.util.concatenate([hollow(6, 5), hollow(1, 0.5, (1, 1, 1))])
+    one = keep_components(both, keep=1)
+    assert one.volume == pytest.approx(6 ** 3 - 5 ** 3) and len(one.faces) == 24
+    two = keep_components(both, keep=2)
+    assert two.volume == pytest.approx(6 ** 3 - 5 ** 3 + 1 - 0.125) and len(two.faces) == 48
+
+
+def class_surfaces(g, classes):
+    """Each class's mask_surface as the pipeline makes it, and the body's."""
+    from scan2sim.mesh_pipeline.mask_surface import grey_levels, mask_surface
+    out = {}
+    for k, (name, t) in enumerate(classes):
+        above = [c[1] for c in classes[:k]]
+        inside = (g >= t) & np.all([g < a for a in above], axis=0) if above else g >= t
+        if not inside.any():
+            continue
+        out[name] = mask_surface(inside, progress=False, closed=True, grey=g, levels=grey_levels(t, above=above),
+                                 join=k == 0)
+        check_closed_surface(*out[name])
+    out["body"] = mask_surface(g >= classes[-1][1], progress=False, closed=True, grey=g,
+                               levels=grey_levels(classes[-1][1]))
+    return out
+
+
+def test_neighbouring_classes_share_every_face_and_vertex():
+    """Tissue classes in mask_surface: two bone voxels touching along an edge inside
+    soft tissue (ambiguous faces: the top class joins them, the other splits), and
+    enamel touching soft tissue directly (a class skipped between them): the classes'
+    volumes add up to the body's, and every vertex a class shares with its neighbour
+    is the same point in both."""
+    g = np.full((12, 12, 14), -1000.0)
+    g[2:10, 2:10, 2:12] = 40.0                       # soft
+    edge = g.copy()
+    edge[5, 5, 4], edge[6, 6, 4] = 700.0, 700.0      # bone, touching along an edge
+    skipped = g.copy()
+    skipped[4:8, 4:8, 8:10] = 1500.0                 # enamel, in soft tissue
+    for grey, classes in ((edge, [("bone", 226.0), ("soft", -100.0)]),
+                          (skipped, [("enamel", 1000.0), ("bone", 226.0), ("soft", -100.0)])):
+        out = class_surfaces(grey, classes)
+        total = sum(signed_volume(v, f[:, ::-1]) for name, (v, f) in out.items() if name != "body")
+        assert total == pytest.approx(signed_volume(out["body"][0], out["body"][1][:, ::-1]), rel=1e-9)
+        soft = set(map(tuple, np.round(out["soft"][0], 9)))
+        top = classes[0][0]
+        assert set(map(tuple, np.round(out[top][0], 9))) <= soft, top
+
+
+def test_big_endian_grey_values_and_non_bool_masks():
+    from scan2sim.mesh_pipeline.mask_surface import grey_levels, mask_surface
+    g = np.zeros((10, 10, 10), np.uint16)
+    g[2:8, 3:7, 2:9] = 3000
+    g[4, 4, 4] = 1500
+    m = g >= 1000
+    native = mask_surface(m, progress=False, closed=True, grey=g, levels=grey_levels(1000.0))
+    swapped = mask_surface(m, progress=False, closed=True, grey=g.astype(">u2"), levels=grey_levels(1000.0))
+    assert np.array_equal(native[0], swapped[0]) and np.array_equal(native[1], swapped[1])
+    assert len(runs.find_runs(m.astype(np.uint8) * 255, True)) == len(runs.find_runs(m, True)) > 0
+    with pytest.raises(ValueError, match="C-contiguous bool"):
+        runs.fill_enclosed(m.astype(np.uint8))
