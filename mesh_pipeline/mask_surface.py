@@ -149,9 +149,10 @@ def _bound(x0, x1, k):
 
 @njit(cache=True, nogil=True)
 def _xor(x0, x1, a0, a1, b0, b1, out):
-    """Intervals [s, e) where row A (runs a0..a1-1) and row B differ, into out; their count."""
+    """Intervals [s, e) where row A (runs a0..a1-1) and row B differ, into out (s, e, and
+    1 where A is the row inside there); their count."""
     ia, ea, ib, eb = 2 * a0, 2 * a1, 2 * b0, 2 * b1
-    sa, sb, n, start = 0, 0, 0, 0
+    sa, sb, n, start, a_inside = 0, 0, 0, 0, 0
     big = 1 << 30
     while ia < ea or ib < eb:
         pa = _bound(x0, x1, ia) if ia < ea else big
@@ -165,11 +166,13 @@ def _xor(x0, x1, a0, a1, b0, b1, out):
             sb ^= 1
             ib += 1
         after = sa ^ sb
-        if after and not before:
-            start = p
-        elif before and not after:
-            out[n, 0], out[n, 1] = start, p
+        if before and (not after or sa != a_inside):
+            # An interval ends where the rows agree again or swap (one run ends where the other's begins).
+            out[n, 0], out[n, 1], out[n, 2] = start, p, a_inside
             n += 1
+        if after and (not before or sa != a_inside):
+            # The rows keep their values up to the next event: the one inside now stays inside.
+            start, a_inside = p, sa
     return n
 
 
@@ -198,7 +201,7 @@ def _threshold(levels, z, y, x):
 
 
 @njit(cache=True, nogil=True)
-def _cross(grey, mask, levels, za, ya, xa, zb, yb, xb, shape):
+def _cross(grey, levels, inside_a, za, ya, xa, zb, yb, xb, shape):
     """Where on the edge from voxel a to voxel b (one inside the mask, one outside) the
     surface crosses, as a fraction of it: 0.5 on a mask, else where the signed field
     (surface.signed_field: grey minus the threshold, kept positive inside the mask and
@@ -213,7 +216,6 @@ def _cross(grey, mask, levels, za, ya, xa, zb, yb, xb, shape):
     ga, gb = np.float32(grey[za, ya, xa]), np.float32(grey[zb, yb, xb])
     if np.isnan(ga) or np.isnan(gb):
         return 0.5
-    inside_a = mask[za, ya, xa] != 0
     go = gb if inside_a else ga
     if go >= np.float32(levels[8]):
         # Beyond the band: the outside voxel's class begins at the highest threshold it reaches.
@@ -235,7 +237,7 @@ def _cross(grey, mask, levels, za, ya, xa, zb, yb, xb, shape):
 
 
 @njit(cache=True, nogil=True)
-def _plane(offsets, x0, x1, z, shape, sh, X, Y, verts, nv, zrel, buf, grey, mask, levels):
+def _plane(offsets, x0, x1, z, shape, sh, X, Y, verts, nv, zrel, buf, grey, levels):
     """Vertices on the x and y edges of plane z whose voxels differ; ids into X and Y
     (indices shifted by sh, 1 where the volume is closed by a virtual border)."""
     nz, ny, nx = shape
@@ -246,11 +248,11 @@ def _plane(offsets, x0, x1, z, shape, sh, X, Y, verts, nv, zrel, buf, grey, mask
         for k in range(a0, a1):
             if x0[k] > 0 or sh:
                 X[y + sh, x0[k] - 1 + sh] = nv
-                t = _cross(grey, mask, levels, z, y, x0[k] - 1, z, y, x0[k], shape)
+                t = _cross(grey, levels, False, z, y, x0[k] - 1, z, y, x0[k], shape)
                 verts, nv = _add(verts, nv, zrel, y, x0[k] - 1 + t)
             if x1[k] < nx or sh:
                 X[y + sh, x1[k] - 1 + sh] = nv
-                t = _cross(grey, mask, levels, z, y, x1[k] - 1, z, y, x1[k], shape)
+                t = _cross(grey, levels, True, z, y, x1[k] - 1, z, y, x1[k], shape)
                 verts, nv = _add(verts, nv, zrel, y, x1[k] - 1 + t)
     for y in range(-sh, ny - 1 + sh):
         a0, a1 = _row(offsets, z, y, nz, ny)
@@ -259,7 +261,7 @@ def _plane(offsets, x0, x1, z, shape, sh, X, Y, verts, nv, zrel, buf, grey, mask
         for i in range(m):
             for x in range(buf[i, 0], buf[i, 1]):
                 Y[y + sh, x + sh] = nv
-                t = _cross(grey, mask, levels, z, y, x, z, y + 1, x, shape)
+                t = _cross(grey, levels, buf[i, 2] == 1, z, y, x, z, y + 1, x, shape)
                 verts, nv = _add(verts, nv, zrel, y + t, x)
     return verts, nv
 
@@ -301,26 +303,26 @@ def _cube_row(x0, x1, rows, nx, sh, spread, cubes):
 
 
 @njit(cache=True, nogil=True)
-def _slab(offsets, x0, x1, shape, closed, z0, z1, table, count, edges, spread, grey, mask, levels):
+def _slab(offsets, x0, x1, shape, closed, z0, z1, table, count, edges, spread, grey, levels):
     """Surface of the cubes between planes z0 and z1 (vertex z relative to z0)."""
     nz, ny, nx = shape
     sh = 1 if closed else 0
     X = np.empty((2, ny + 1, nx + 1), np.int32)
     Y = np.empty((2, ny + 1, nx + 1), np.int32)
     Z = np.empty((ny + 1, nx + 1), np.int32)
-    buf = np.empty((nx + 2, 2), np.int64)
+    buf = np.empty((nx + 2, 3), np.int64)
     cubes = np.empty((nx + 2, 2), np.int64)
     rows = np.empty((4, 2), np.int64)
     verts = np.empty((1 << 16, 3), np.float64)
     faces = np.empty((1 << 17, 3), np.int32)
     nv, nf = 0, 0
-    verts, nv = _plane(offsets, x0, x1, z0, shape, sh, X[0], Y[0], verts, nv, 0.0, buf, grey, mask, levels)
+    verts, nv = _plane(offsets, x0, x1, z0, shape, sh, X[0], Y[0], verts, nv, 0.0, buf, grey, levels)
     p = 0
     ids = np.empty(12, np.int32)
     for z in range(z0, z1):
         q = 1 - p
         verts, nv = _plane(offsets, x0, x1, z + 1, shape, sh, X[q], Y[q], verts, nv, z + 1.0 - z0, buf,
-                           grey, mask, levels)
+                           grey, levels)
         for y in range(ny):
             a0, a1 = _row(offsets, z, y, nz, ny)
             b0, b1 = _row(offsets, z + 1, y, nz, ny)
@@ -328,7 +330,7 @@ def _slab(offsets, x0, x1, shape, closed, z0, z1, table, count, edges, spread, g
             for i in range(m):
                 for x in range(buf[i, 0], buf[i, 1]):
                     Z[y + sh, x + sh] = nv
-                    t = _cross(grey, mask, levels, z, y, x, z + 1, y, x, shape)
+                    t = _cross(grey, levels, buf[i, 2] == 1, z, y, x, z + 1, y, x, shape)
                     verts, nv = _add(verts, nv, z + t - z0, y, x)
         for y in range(-sh, ny - 1 + sh):
             rows[0, 0], rows[0, 1] = _row(offsets, z, y, nz, ny)
@@ -363,10 +365,10 @@ _SPREAD = np.array([sum(((b >> r) & 1) << (2 * r) for r in range(4)) for b in ra
 """Row bits (z, y), (z, y + 1), (z + 1, y), (z + 1, y + 1) at x as the cube's corner bits at dx = 0."""
 
 
-def _slab_surface(runs, closed: bool, z0: int, z1: int, grey, mask, levels, join: bool):
+def _slab_surface(runs, closed: bool, z0: int, z1: int, grey, levels, join: bool):
     table, count = TABLES[join]
     v, f = _slab(runs.offsets, runs.x0, runs.x1, runs.shape, closed, z0, z1, table, count, _EDGES, _SPREAD,
-                 grey, mask, levels)
+                 grey, levels)
     v[:, 0] += z0
     return v, f.astype(np.int64)
 
@@ -384,14 +386,15 @@ def grey_levels(threshold: float, second: float | None = None, box=None, above=(
                      len(up), *up], float)
 
 
-def mask_surface(mask: np.ndarray, slabs: int = 8, workers: int = 2, progress: bool = True,
+def mask_surface(mask: np.ndarray | None, slabs: int = 8, workers: int = 2, progress: bool = True,
                  closed: bool = False, runs=None, grey: np.ndarray | None = None,
                  levels: np.ndarray | None = None, join: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Vertices (z, y, x, voxel units) and faces of the boundary of `mask`, with the
     vertices skimage's marching cubes at level 0.5 gives. Open where the mask meets
     the volume's border, as skimage's is, or closed there (`closed`: the volume is
     seen inside a border of background, and vertices may lie half a voxel outside it).
-    `runs`: the mask's runs of True (runs.find_runs), if already found.
+    `runs`: the mask's runs of True (runs.find_runs), if already found; the kernel
+    reads only those, so with them `mask` may be None (its memory freed before).
 
     With `grey` (the scan, same shape) and its `levels` (grey_levels), each vertex
     moves along its edge to where surface.signed_field crosses 0, as Lewiner's on that
@@ -401,28 +404,27 @@ def mask_surface(mask: np.ndarray, slabs: int = 8, workers: int = 2, progress: b
     so the two cut those faces alike."""
     from .runs import find_runs
     from .slabs import slab_bounds, weld
-    if mask.ndim != 3:
-        raise ValueError(f"expected a 3-D mask, got shape {mask.shape}")
-    m = np.ascontiguousarray(mask)
-    m = m.view(np.uint8) if m.dtype == bool else (m != 0).view(np.uint8)
+    if runs is None:
+        if mask is None or mask.ndim != 3:
+            raise ValueError("mask_surface needs a 3-D mask or its runs")
+        runs = find_runs(mask, True)
+    shape = runs.shape
     if grey is None:
         grey, levels = np.zeros((0, 0, 0), np.uint8), grey_levels(0.0)
-    elif grey.shape != mask.shape or levels is None:
+    elif grey.shape != shape or levels is None:
         raise ValueError("grey values need the mask's shape and their levels (grey_levels)")
     else:
         grey = np.asarray(grey)
         if not grey.dtype.isnative:
             # A big-endian scan (an ImageJ TIFF, a .npy written so): numba reads native order only.
             grey = grey.astype(grey.dtype.newbyteorder("="))
-    if runs is None:
-        runs = find_runs(m, True)
     sh = 1 if closed else 0
-    planes = mask.shape[0] + 2 * sh
+    planes = shape[0] + 2 * sh
     if planes < 2 or len(runs) == 0:
         return np.empty((0, 3)), np.empty((0, 3), np.int64)
     bounds = [(a - sh, b - sh) for a, b in slab_bounds(planes, slabs)]
     with ThreadPoolExecutor(max(1, workers)) as pool:
-        futures = [pool.submit(_slab_surface, runs, closed, a, b, grey, m, levels, join) for a, b in bounds]
+        futures = [pool.submit(_slab_surface, runs, closed, a, b, grey, levels, join) for a, b in bounds]
         parts = [f.result() for f in tqdm(futures, desc="marching cubes (mask)", unit="slab",
                                            file=sys.stderr, disable=not progress)]
     return weld(parts, [a for a, _ in bounds[1:]])

@@ -222,10 +222,14 @@ def surfaces_from_volume(vol: Volume, opts: MeshOptions, roi: ROI = ROI(), progr
             # grey values (as Lewiner's on surface.signed_field) unless --surface mask, closed
             # half a voxel beyond the scan's faces where the body runs out of it.
             from .mask_surface import grey_levels, mask_surface  # numba: not in the add-on's Python
+            from .runs import find_runs
             grey = {} if on_mask else dict(grey=np.asarray(vol.data), levels=grey_levels(
                 t, bopts.second_threshold, bopts.second_box))
-            v, f = mask_surface(mask, max(opts.slabs, 2 * opts.workers), opts.workers, progress, closed=True, **grey)
             inertials = {} if cal is None else part_inertials(vol.data, mask, None, {}, vol.spacing, cal)
+            body = find_runs(mask, True)
+            del mask  # the surface reads the runs: the mask's memory goes before it is made
+            v, f = mask_surface(None, max(opts.slabs, 2 * opts.workers), opts.workers, progress, closed=True,
+                                runs=body, **grey)
             return {"body": surface.to_trimesh(v, f, vol.spacing)}, {"body": None}, t, inertials
         field = None if on_mask else surface.signed_field(vol.data, mask, tmap)
         if labels is None:
