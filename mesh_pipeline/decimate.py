@@ -126,22 +126,13 @@ def _in_pieces(v: np.ndarray, f: np.ndarray, target: int, workers: int, pieces: 
             parts = list(pool.map(_piece_job, range(pieces)))
     finally:
         _SHARED.clear()
-    verts = np.concatenate([p[0] for p in parts])
-    offsets = np.cumsum([0] + [len(p[0]) for p in parts])
-    faces = np.concatenate([p[1] + o for p, o in zip(parts, offsets[:-1])])
-    return _join(verts, faces, cut)
+    from .slabs import concatenate
+    return _join(*concatenate(parts), cut)
 
 
 def _join(verts: np.ndarray, faces: np.ndarray, cut: np.ndarray):
     """Merge the copies of the held cut vertices (equal coordinates, bit for bit)."""
+    from .slabs import merge_equal
     key = np.ascontiguousarray(verts).view(np.dtype((np.void, 24))).ravel()
     on_cut = np.isin(key, np.ascontiguousarray(cut).view(np.dtype((np.void, 24))).ravel())
-    idx = np.nonzero(on_cut)[0]
-    remap = np.arange(len(verts))
-    if len(idx):
-        _, first, inverse = np.unique(key[idx], return_index=True, return_inverse=True)
-        remap[idx] = idx[first][inverse.ravel()]
-    faces = remap[faces]
-    used = np.zeros(len(verts), bool)
-    used[faces.ravel()] = True
-    return verts[used], (np.cumsum(used) - 1)[faces]
+    return merge_equal(verts, faces, np.nonzero(on_cut)[0])

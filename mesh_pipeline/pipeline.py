@@ -211,10 +211,11 @@ def surfaces_from_volume(vol: Volume, opts: MeshOptions, roi: ROI = ROI(), progr
         mask = binarize(vol.data, bopts, where=vol.source, spacing=vol.spacing)
         tmap = threshold_map(vol.data.shape, t, bopts.second_threshold, bopts.second_box)
         if opts.classes:
-            meshes = class_surfaces(vol, mask, opts, progress)
+            from .classes import class_labels
+            labels = class_labels(vol.data, opts.classes, mask)
+            meshes = class_surfaces(vol, labels, opts, progress)
             inertials = {} if cal is None else part_inertials(
-                vol.data, mask, _class_labels(vol, mask, opts), {k + 1: c.name for k, c in enumerate(opts.classes)},
-                vol.spacing, cal)
+                vol.data, mask, labels, {k + 1: c.name for k, c in enumerate(opts.classes)}, vol.spacing, cal)
             return meshes, {n: k + 1 for k, c in enumerate(opts.classes) for n in [c.name] if n in meshes}, t, inertials
         labels, names = _labels_for(vol, opts, roi)
         if labels is None and not (opts.cuts or opts.symmetrize):
@@ -249,17 +250,11 @@ def surfaces_from_volume(vol: Volume, opts: MeshOptions, roi: ROI = ROI(), progr
     return meshes, {v: k for k, v in names.items()}, t, inertials
 
 
-def _class_labels(vol: Volume, mask: np.ndarray, opts: MeshOptions) -> np.ndarray:
-    from .classes import class_labels
-    return class_labels(vol.data, opts.classes, mask)
-
-
-def class_surfaces(vol: Volume, mask: np.ndarray, opts: MeshOptions, progress: bool) -> dict[str, trimesh.Trimesh]:
-    """One closed surface per tissue class: the compiled surface of its voxels, each
-    vertex where the grey value crosses the class's band (its threshold, or the next
-    class's), so neighbouring classes meet on the same faces."""
+def class_surfaces(vol: Volume, labels: np.ndarray, opts: MeshOptions, progress: bool) -> dict[str, trimesh.Trimesh]:
+    """One closed surface per tissue class (labels: classes.class_labels): the compiled
+    surface of its voxels, each vertex where the grey value crosses the threshold that
+    edge crosses, so neighbouring classes meet on the same faces."""
     from .mask_surface import grey_levels, mask_surface
-    labels = _class_labels(vol, mask, opts)
     out = {}
     for k, c in enumerate(tqdm(opts.classes, desc="class surfaces", unit="class", file=sys.stderr,
                                disable=not progress)):

@@ -16,13 +16,23 @@ def slab_bounds(nz: int, slabs: int) -> list[tuple[int, int]]:
 
 def weld(parts: list[tuple[np.ndarray, np.ndarray]], planes: list[int]) -> tuple[np.ndarray, np.ndarray]:
     """Concatenate slab meshes and merge vertices lying on the shared planes."""
-    verts = np.concatenate([p[0] for p in parts]) if parts else np.empty((0, 3))
-    offsets = np.cumsum([0] + [len(p[0]) for p in parts])
-    faces = np.concatenate([p[1] + o for p, o in zip(parts, offsets[:-1])]) if parts else np.empty((0, 3), int)
+    verts, faces = concatenate(parts)
     if len(verts) == 0:
         return verts, faces
     on_plane = np.isin(verts[:, 0], np.asarray(planes, dtype=float))
-    idx = np.nonzero(on_plane)[0]
+    return merge_equal(verts, faces, np.nonzero(on_plane)[0])
+
+
+def concatenate(parts: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+    """One mesh of several (vertices, faces) pieces, each piece's face indices offset."""
+    if not parts:
+        return np.empty((0, 3)), np.empty((0, 3), int)
+    offsets = np.cumsum([0] + [len(p[0]) for p in parts])
+    return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] + o for p, o in zip(parts, offsets[:-1])])
+
+
+def merge_equal(verts: np.ndarray, faces: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Merge the vertices among `idx` that have equal coordinates, and drop the ones no face uses."""
     remap = np.arange(len(verts))
     if len(idx):
         _, first, inverse = np.unique(verts[idx], axis=0, return_index=True, return_inverse=True)
@@ -30,5 +40,4 @@ def weld(parts: list[tuple[np.ndarray, np.ndarray]], planes: list[int]) -> tuple
     faces = remap[faces]
     used = np.zeros(len(verts), bool)
     used[faces.ravel()] = True
-    new_index = np.cumsum(used) - 1
-    return verts[used], new_index[faces]
+    return verts[used], (np.cumsum(used) - 1)[faces]
