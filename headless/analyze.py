@@ -16,7 +16,7 @@ from scan2sim.outputs import check_output, output_dir
 from .afferents import afferent_rates, has_muscles
 from .gait import fictive_path, gait, leg_forces, stability
 from .legs import tarsal_links
-from .scores import against_labels, between_engines
+from .scores import against_labels, between_engines, tracking
 from scan2sim.exporters.runlog import RunLog, read_log
 
 
@@ -85,6 +85,10 @@ def _analyze(log: RunLog, out: Path, plots: bool, labels, fictrac, compare) -> d
                                 for k, n in enumerate(log.dof_names)},
         "mean_static_stability_m": float(np.nanmean(stab)) if np.isfinite(stab).any() else None,
     }
+    followed = tracking(log)
+    if followed is not None:
+        summary["tracking_rms"] = followed["all"]
+        summary["tracking_rms_per_dof"] = followed["per_dof"]
     if path is not None:
         summary["fictive_distance_m"] = float(path[-1, 0])
         summary["fictive_forward_speed_m_s"] = float(path[-1, 0] / max(t[-1] - t[0], 1e-12))

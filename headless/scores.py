@@ -12,8 +12,8 @@
   over 0.1 s, and their Spearman rank correlation. Ranks ignore units and scale.
 * Two logs of one replay (`--compare`): stance agreement per leg on the first log's
   steps, the ratio of mean vertical contact forces (second / first, all legs and per
-  leg) and the Spearman correlation of the two ball velocities (median-filtered over
-  0.1 s)."""
+  leg), both peaks of the summed contact force, both replays' tracking RMS and the
+  Spearman correlation of the two ball velocities (median-filtered over 0.1 s)."""
 
 from __future__ import annotations
 
@@ -34,6 +34,21 @@ MEDIAN_WINDOW_S = 0.1
 """Median filter of the velocities before their rank correlation (as in the NeuroMechFly paper)."""
 FICTRAC_FORWARD, FICTRAC_TIME = 19, 21
 """0-based columns of FicTrac's .dat: integrated forward motion (rad), timestamp (ms)."""
+
+
+def tracking(log: RunLog) -> dict | None:
+    """How closely a replay's joints followed the recorded angles (rad; m for slides): the
+    RMS over the run of each replayed DoF's angle against the recorded angle at the same
+    time, and over all of them ("all"). None for a run with no recorded target. A row
+    logs the state after a step beside the target that step started from, so the target
+    for the state in row i is the one logged in row i + 1."""
+    names = (log.attrs.get("controller") or {}).get("dofs")
+    if "controller/target_position" not in log.data or not names or log.n_steps < 2:
+        return None
+    q = np.column_stack([log.joint(n) for n in names])[:-1]
+    error = q - log.data["controller/target_position"][1:len(q) + 1]
+    return {"all": float(np.sqrt(np.mean(error ** 2))),
+            "per_dof": {n: float(v) for n, v in zip(names, np.sqrt(np.mean(error ** 2, axis=0)))}}
 
 
 def read_labels(path: str | Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
@@ -171,7 +186,8 @@ def between_engines(a: RunLog, b: RunLog) -> dict:
            "vertical_force_ratio": float(zb / za) if za else None,
            "leg_vertical_force_ratio": {leg: (float(fb[leg][rows, 2].mean() / fa[leg][:, 2].mean())
                                               if fa[leg][:, 2].mean() else None) for leg in fa},
-           "max_contact_force_body_weights": [_peak(a), _peak(b)]}
+           "max_contact_force_body_weights": [_peak(a), _peak(b)],
+           "tracking_rms": [None if t is None else t["all"] for t in (tracking(a), tracking(b))]}
     va, vb = forward_velocity(a), forward_velocity(b)
     if va is not None and vb is not None:
         out["spearman_forward_velocity"] = rank_correlation(va, vb[rows], a.times)

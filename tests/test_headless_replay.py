@@ -12,6 +12,7 @@ from scan2sim.headless.controllers.replay import Replay
 from scan2sim.exporters.runlog import read_log
 from scan2sim.headless.runner import RunConfig, simulate
 from scan2sim.headless.scene import Scene
+from scan2sim.headless.scores import tracking
 
 DATA = NMF
 SDF = DATA / "sdf" / "neuromechfly_noLimits.sdf"
@@ -32,14 +33,6 @@ def weight_fraction(log) -> float:
     return float(fz[len(fz) // 2:].mean() / (log.attrs["total_mass"] * 9.81))
 
 
-def tracking_rms(log) -> float:
-    names = log.attrs["controller"]["dofs"]
-    q = np.column_stack([log.joint(n) for n in names])
-    target = log.data["controller/target_position"]
-    # The target logged at step k is reached at step k + 1.
-    return float(np.sqrt(np.mean((q[1:] - target[:-1]) ** 2)))
-
-
 @pytest.fixture(scope="module")
 def pybullet_log(tmp_path_factory):
     return replay(tmp_path_factory.mktemp("pb"), "pybullet", duration=0.3)
@@ -49,11 +42,16 @@ def test_pybullet_replay_tracks_and_turns_ball_forward(pybullet_log, tmp_path):
     log = pybullet_log
     assert log.attrs["status"] == "finished" and log.attrs["units"] == "SI"
     assert log.n_steps == 601
-    assert tracking_rms(log) < 0.06
+    assert tracking(log)["all"] < 0.06
     # Forward walking pushes the ball's top backwards: rotation about -y.
     assert log.data["ball/rotation"][-1, 1] < -1e-3
     summary = analyze(log.path, tmp_path / "an")
     assert summary["fictive_forward_speed_m_s"] > 0
+    # Row 0 is the start, at the recorded posture: the target row 1 logs (its step's start).
+    names = log.attrs["controller"]["dofs"]
+    start = np.array([log.joint(n)[0] for n in names])
+    np.testing.assert_allclose(start, log.data["controller/target_position"][1], atol=1e-12)
+    assert summary["tracking_rms"] == tracking(log)["all"] and set(summary["tracking_rms_per_dof"]) == set(names)
     header = (tmp_path / "an" / "gait.csv").read_text().splitlines()[0]
     assert header == "time_s,LF,LM,LH,RF,RM,RH"
     assert (tmp_path / "an" / "gait.png").stat().st_size > 1000
@@ -74,7 +72,7 @@ def test_everything_logged_in_si(pybullet_log):
 @pytest.mark.slow
 def test_pybullet_full_replay_and_weight_on_flat_ground(tmp_path):
     log = replay(tmp_path, "pybullet", duration=1.0)
-    assert tracking_rms(log) < 0.06
+    assert tracking(log)["all"] < 0.06
     assert log.data["ball/rotation"][-1, 1] < -1e-2
     flat = replay(tmp_path, "pybullet", scene="flat", duration=0.3)
     assert abs(weight_fraction(flat) - 1) < 0.05
@@ -89,7 +87,7 @@ def mujoco_log(tmp_path_factory):
 def test_mujoco_replay_through_mjcf_tracks(mujoco_log):
     log = mujoco_log
     assert log.attrs["engine"] == "mujoco" and log.attrs["status"] == "finished"
-    assert tracking_rms(log) < 0.06
+    assert tracking(log)["all"] < 0.06
 
 
 def test_engines_agree(pybullet_log, mujoco_log):
@@ -157,7 +155,7 @@ def test_mujoco_replay_carries_its_weight_on_flat_ground(tmp_path, untether):
     log = replay(tmp_path, "mujoco", scene="flat", duration=0.2, untether=untether)
     assert log.attrs["status"] == "finished"
     assert abs(weight_fraction(log) - 1) < 0.05
-    assert tracking_rms(log) < 0.06
+    assert tracking(log)["all"] < 0.06
     tarsi = [k for k, n in enumerate(log.link_names) if "Tarsus" in n]
     fz = log.data["contacts/normal_force"][:, :, 2]
     assert fz[:, tarsi].sum() > 0.8 * fz.sum()  # it stands on its feet, not on its belly

@@ -13,8 +13,8 @@ from scan2sim.headless.gait import gait
 from scan2sim.headless.controllers.replay import Replay
 from scan2sim.exporters.runlog import read_log
 from scan2sim.headless.runner import RunConfig, simulate
-from scan2sim.headless.scene import Scene
-from scan2sim.headless.scores import between_engines
+from scan2sim.headless.scene import Physics, Scene
+from scan2sim.headless.scores import between_engines, tracking
 
 SDF = NMF / "sdf" / "neuromechfly_noLimits.sdf"
 ANGLES = NMF / "walking_fly1_joint_angles.csv"
@@ -36,11 +36,6 @@ def logs(tmp_path_factory):
 def weight(log):
     return log.attrs["total_mass"] * 9.81
 
-
-def tracking_rms(log) -> float:
-    names = log.attrs["controller"]["dofs"]
-    q = np.column_stack([log.joint(n) for n in names])
-    return float(np.sqrt(np.mean((q[1:] - log.data["controller/target_position"][:-1]) ** 2)))
 
 
 def test_ball_fit_is_recorded_and_the_same_in_both_engines(logs):
@@ -99,6 +94,18 @@ def test_mujoco_contact_forces_stay_physical(logs):
     assert total.max() <= 20 * weight(log)
 
 
+def test_without_armature_mujoco_forces_are_physical(logs, tmp_path):
+    # The default armature (5e-2 M L², ~1000 x a tarsal segment's inertia) is what the
+    # contacts must stop: without it the same replay stays within a few body weights.
+    path = tmp_path / "bare.h5"
+    simulate(RunConfig(str(SDF), str(path), Replay(ANGLES), engine="mujoco", units="mm-g", allow_outside_paths=True,
+                       scene=Scene("treadmill"), physics=Physics(armature=0.0), progress=False))
+    bare = read_log(path)
+    total = np.linalg.norm(bare.data["contacts/normal_force"].sum(1), axis=1)
+    assert total.max() <= 5 * weight(bare)
+    assert total.max() < 0.1 * np.linalg.norm(logs["mujoco"].data["contacts/normal_force"].sum(1), axis=1).max()
+
+
 @pytest.mark.xfail(strict=True, reason="MuJoCo's mean vertical force is 51 x PyBullet's")
 def test_engines_agree_on_mean_vertical_force(logs):
     assert between_engines(logs["pybullet"], logs["mujoco"])["vertical_force_ratio"] == pytest.approx(1, abs=0.3)
@@ -106,14 +113,14 @@ def test_engines_agree_on_mean_vertical_force(logs):
 
 def test_both_track_and_turn_the_ball_forward(logs):
     for engine, log in logs.items():
-        assert tracking_rms(log) < 0.06, engine
+        assert tracking(log)["all"] < 0.06, engine
         assert log.data["ball/rotation"][-1, 1] < -0.1, engine
 
 
 @pytest.mark.xfail(strict=True, reason="0.045 in both: the recorded stance paths lie up to 0.5 mm off any sphere "
                                        "of the ball's radius, and the ball stops the tarsi")
 def test_both_track_within_003_rad(logs):
-    assert max(tracking_rms(log) for log in logs.values()) <= 0.03
+    assert max(tracking(log)["all"] for log in logs.values()) <= 0.03
 
 
 @pytest.mark.xfail(strict=True, reason="Spearman 0.23")
