@@ -117,7 +117,7 @@ def test_both_track_and_turn_the_ball_forward(logs):
         assert log.data["ball/rotation"][-1, 1] < -0.1, engine
 
 
-@pytest.mark.xfail(strict=True, reason="0.045 in both: the recorded stance paths lie up to 0.5 mm off any sphere "
+@pytest.mark.xfail(strict=True, reason="0.043 in PyBullet, 0.045 in MuJoCo: the recorded stance paths lie up to 0.5 mm off any sphere "
                                        "of the ball's radius, and the ball stops the tarsi")
 def test_both_track_within_003_rad(logs):
     assert max(tracking(log)["all"] for log in logs.values()) <= 0.03
