@@ -46,9 +46,8 @@ def tracking(log: RunLog) -> dict | None:
     if "controller/target_position" not in log.data or not names or log.n_steps < 2:
         return None
     q = np.column_stack([log.joint(n) for n in names])[:-1]
-    error = q - log.data["controller/target_position"][1:len(q) + 1]
-    return {"all": float(np.sqrt(np.mean(error ** 2))),
-            "per_dof": {n: float(v) for n, v in zip(names, np.sqrt(np.mean(error ** 2, axis=0)))}}
+    squared = np.mean((q - log.data["controller/target_position"][1:len(q) + 1]) ** 2, axis=0)
+    return {"all": float(np.sqrt(squared.mean())), "per_dof": {n: float(v) for n, v in zip(names, np.sqrt(squared))}}
 
 
 def read_labels(path: str | Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
@@ -186,7 +185,7 @@ def between_engines(a: RunLog, b: RunLog) -> dict:
            "vertical_force_ratio": float(zb / za) if za else None,
            "leg_vertical_force_ratio": {leg: (float(fb[leg][rows, 2].mean() / fa[leg][:, 2].mean())
                                               if fa[leg][:, 2].mean() else None) for leg in fa},
-           "max_contact_force_body_weights": [_peak(a), _peak(b)],
+           "max_contact_force_body_weights": [peak_contact_force(a), peak_contact_force(b)],
            "tracking_rms": [None if t is None else t["all"] for t in (tracking(a), tracking(b))]}
     va, vb = forward_velocity(a), forward_velocity(b)
     if va is not None and vb is not None:
@@ -194,7 +193,9 @@ def between_engines(a: RunLog, b: RunLog) -> dict:
     return out
 
 
-def _peak(log: RunLog) -> float | None:
+def peak_contact_force(log: RunLog) -> float | None:
+    """The largest summed contact force of a run (the norm of all links' normal forces
+    in one step), in body weights; None without a mass."""
     weight = float(log.attrs.get("total_mass", 0.0)) * 9.81
     total = np.linalg.norm(log.data["contacts/normal_force"].sum(1), axis=1)
     return float(total.max() / weight) if weight else None

@@ -14,7 +14,7 @@ from scan2sim.headless.controllers.replay import Replay
 from scan2sim.exporters.runlog import read_log
 from scan2sim.headless.runner import RunConfig, simulate
 from scan2sim.headless.scene import Physics, Scene
-from scan2sim.headless.scores import between_engines, tracking
+from scan2sim.headless.scores import between_engines, peak_contact_force, tracking
 
 SDF = NMF / "sdf" / "neuromechfly_noLimits.sdf"
 ANGLES = NMF / "walking_fly1_joint_angles.csv"
@@ -35,7 +35,6 @@ def logs(tmp_path_factory):
 
 def weight(log):
     return log.attrs["total_mass"] * 9.81
-
 
 
 def test_ball_fit_is_recorded_and_the_same_in_both_engines(logs):
@@ -87,11 +86,9 @@ def test_mujoco_actuators_never_exceed_their_caps_and_held_joints_are_welded(log
 
 
 @pytest.mark.xfail(strict=True, reason="MuJoCo peaks at 54 x body weight at t = 0, mean 14.8 "
-                                       "(the capped joints press the tarsi into the ball)")
+                                       "(its contacts stop the armature it adds to the hinges)")
 def test_mujoco_contact_forces_stay_physical(logs):
-    log = logs["mujoco"]
-    total = np.linalg.norm(log.data["contacts/normal_force"].sum(1), axis=1)
-    assert total.max() <= 20 * weight(log)
+    assert peak_contact_force(logs["mujoco"]) <= 20
 
 
 def test_without_armature_mujoco_forces_are_physical(logs, tmp_path):
@@ -100,10 +97,8 @@ def test_without_armature_mujoco_forces_are_physical(logs, tmp_path):
     path = tmp_path / "bare.h5"
     simulate(RunConfig(str(SDF), str(path), Replay(ANGLES), engine="mujoco", units="mm-g", allow_outside_paths=True,
                        scene=Scene("treadmill"), physics=Physics(armature=0.0), progress=False))
-    bare = read_log(path)
-    total = np.linalg.norm(bare.data["contacts/normal_force"].sum(1), axis=1)
-    assert total.max() <= 5 * weight(bare)
-    assert total.max() < 0.1 * np.linalg.norm(logs["mujoco"].data["contacts/normal_force"].sum(1), axis=1).max()
+    peak = peak_contact_force(read_log(path))
+    assert peak <= 5 and peak < 0.1 * peak_contact_force(logs["mujoco"])
 
 
 @pytest.mark.xfail(strict=True, reason="MuJoCo's mean vertical force is 51 x PyBullet's")
@@ -117,13 +112,13 @@ def test_both_track_and_turn_the_ball_forward(logs):
         assert log.data["ball/rotation"][-1, 1] < -0.1, engine
 
 
-@pytest.mark.xfail(strict=True, reason="0.043 in PyBullet, 0.045 in MuJoCo: the recorded stance paths lie up to 0.5 mm off any sphere "
-                                       "of the ball's radius, and the ball stops the tarsi")
+@pytest.mark.xfail(strict=True, reason="0.043 in PyBullet, 0.045 in MuJoCo: the recorded stance paths lie up "
+                                       "to 0.5 mm off any sphere of the ball's radius, and the ball stops the tarsi")
 def test_both_track_within_003_rad(logs):
     assert max(tracking(log)["all"] for log in logs.values()) <= 0.03
 
 
-@pytest.mark.xfail(strict=True, reason="Spearman 0.23")
+@pytest.mark.xfail(strict=True, reason="Spearman 0.29")
 def test_engines_agree_on_ball_velocity(logs):
     assert between_engines(logs["pybullet"], logs["mujoco"])["spearman_forward_velocity"] >= 0.8
 
