@@ -16,7 +16,7 @@ from scan2sim.outputs import check_output, output_dir
 from .afferents import afferent_rates, has_muscles
 from .gait import fictive_path, gait, leg_forces, stability
 from .legs import tarsal_links
-from .scores import against_labels, between_engines, tracking
+from .scores import against_labels, between_engines, forward_turn, tracking
 from scan2sim.exporters.runlog import RunLog, read_log
 
 
@@ -93,6 +93,7 @@ def _analyze(log: RunLog, out: Path, plots: bool, labels, fictrac, compare) -> d
         summary["fictive_distance_m"] = float(path[-1, 0])
         summary["fictive_forward_speed_m_s"] = float(path[-1, 0] / max(t[-1] - t[0], 1e-12))
         summary["ball_rotation_end_rad"] = [float(v) for v in log.data["ball/rotation"][-1]]
+        summary["ball_forward_turn_rad"] = forward_turn(log)
     scored = against_labels(log, labels, fictrac) if labels is not None else None
     other = between_engines(log, read_log(compare)) if compare is not None else None
     (out / "summary.json").write_text(json.dumps(summary, indent=2))

@@ -134,6 +134,16 @@ def forward_velocity(log: RunLog) -> np.ndarray | None:
     return -log.data["ball/angular_velocity"][:, 1]
 
 
+def forward_turn(log: RunLog) -> float | None:
+    """How far the ball turned forward over the run (rad): −ω_y integrated over the steps.
+    The hinge angles in `ball/rotation` are Euler angles of three nested hinges and say
+    this only while the ball turns about y alone."""
+    v = forward_velocity(log)
+    if v is None or log.n_steps < 2:
+        return None
+    return float(np.trapezoid(v, log.times))
+
+
 def against_labels(log: RunLog, labels: str | Path, fictrac: str | Path | None = None) -> dict:
     times, stance = read_labels(labels)
     inside = (times >= log.times[0] - 1e-9) & (times <= log.times[-1] + 1e-9)

@@ -14,6 +14,7 @@ from scan2sim.headless.controllers.tripod import tripod_from_replay
 from scan2sim.exporters.runlog import read_log
 from scan2sim.headless.runner import RunConfig, simulate
 from scan2sim.headless.scene import Scene
+from scan2sim.headless.scores import forward_turn
 
 DATA = NMF
 SDF = DATA / "sdf" / "neuromechfly_noLimits.sdf"
@@ -46,7 +47,7 @@ def test_tripod_walks_forward_on_treadmill(tmp_path, engine):
     assert abs(abs(np.angle(np.exp(1j * (lf - rf)))) - np.pi) < 0.1  # against RF
     s = analyze(out, tmp_path / "an", plots=False)
     assert s["fictive_forward_speed_m_s"] > 2e-4
-    assert log.data["ball/rotation"][-1, 1] < 0
+    assert forward_turn(log) > 0
 
 
 def test_bad_network(tmp_path):

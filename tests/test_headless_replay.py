@@ -12,7 +12,7 @@ from scan2sim.headless.controllers.replay import Replay
 from scan2sim.exporters.runlog import read_log
 from scan2sim.headless.runner import RunConfig, simulate
 from scan2sim.headless.scene import Scene
-from scan2sim.headless.scores import tracking
+from scan2sim.headless.scores import forward_turn, tracking
 
 DATA = NMF
 SDF = DATA / "sdf" / "neuromechfly_noLimits.sdf"
@@ -44,7 +44,7 @@ def test_pybullet_replay_tracks_and_turns_ball_forward(pybullet_log, tmp_path):
     assert log.n_steps == 601
     assert tracking(log)["all"] < 0.06
     # Forward walking pushes the ball's top backwards: rotation about -y.
-    assert log.data["ball/rotation"][-1, 1] < -1e-3
+    assert forward_turn(log) > 1e-3
     summary = analyze(log.path, tmp_path / "an")
     assert summary["fictive_forward_speed_m_s"] > 0
     # Row 0 is the start, at the recorded posture: the target row 1 logs (its step's start).
@@ -73,7 +73,7 @@ def test_everything_logged_in_si(pybullet_log):
 def test_pybullet_full_replay_and_weight_on_flat_ground(tmp_path):
     log = replay(tmp_path, "pybullet", duration=1.0)
     assert tracking(log)["all"] < 0.06
-    assert log.data["ball/rotation"][-1, 1] < -1e-2
+    assert forward_turn(log) > 1e-2
     flat = replay(tmp_path, "pybullet", scene="flat", duration=0.3)
     assert abs(weight_fraction(flat) - 1) < 0.05
 
@@ -106,7 +106,7 @@ def test_mujoco_ball_turns_forward(mujoco_log, tmp_path):
     # It turned backwards while the ball's centre of mass sat one ball-centre offset below
     # its hinges (a pendulum), and barely at all on MuJoCo's default 20 ms contacts.
     log = mujoco_log
-    assert log.data["ball/rotation"][-1, 1] < -1e-2
+    assert forward_turn(log) > 1e-2
     assert analyze(log.path, tmp_path / "an", plots=False)["fictive_forward_speed_m_s"] > 0
 
 

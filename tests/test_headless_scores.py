@@ -128,3 +128,25 @@ def test_negative_e_notation_numbers_are_values_not_options():
     assert ball["position"] == [-7.1e-05, 1e-4, -4.9e-3] and ball["pitch"] == -0.15
     with pytest.raises(UserError, match="expected 3 arguments"):  # a real option is still an option
         p.parse_args(["m.sdf", "--out", "r.h5", "--ball-position", "-1e-3", "--scene"])
+
+
+def test_forward_turn_follows_the_world_spin_not_the_hinge_angle(tmp_path):
+    # The ball's x hinge at pi turns its y hinge upside down: a forward spin (omega_y = -2
+    # rad/s in the world) then winds the y hinge angle up, as if the ball turned backwards.
+    from scan2sim.exporters.runlog import read_log
+    from scan2sim.headless.engines.base import Observation
+    from scan2sim.headless.log import Header, LogWriter
+    from scan2sim.headless.scores import forward_turn
+    header = Header("mujoco", 1e-3, "m", ["a"], ["L0"], {"kind": "x"}, {"kind": "treadmill"}, {"timestep": 1e-3},
+                    ball={"radius": 0.005, "mass": 5e-5})
+    path = tmp_path / "spin.h5"
+    with LogWriter(path, header) as w:
+        for k in range(1001):
+            t = k * 1e-3
+            w.append(Observation(t, np.zeros(1), np.zeros(1), np.zeros(1), np.zeros((1, 3)),
+                                 np.array([[1.0, 0, 0, 0]]), np.zeros((1, 3)), np.zeros((1, 3)),
+                                 np.full((1, 3), np.nan), np.zeros(3), np.array([np.pi, 2 * t, 0.0]),
+                                 np.array([0.0, -2.0, 0.0])))
+    log = read_log(path)
+    assert log.data["ball/rotation"][-1, 1] == pytest.approx(2.0)
+    assert forward_turn(log) == pytest.approx(2.0)

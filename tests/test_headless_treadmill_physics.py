@@ -14,7 +14,7 @@ from scan2sim.headless.controllers.replay import Replay
 from scan2sim.exporters.runlog import read_log
 from scan2sim.headless.runner import RunConfig, simulate
 from scan2sim.headless.scene import Physics, Scene
-from scan2sim.headless.scores import between_engines, peak_contact_force, tracking
+from scan2sim.headless.scores import between_engines, forward_turn, peak_contact_force, tracking
 
 SDF = NMF / "sdf" / "neuromechfly_noLimits.sdf"
 ANGLES = NMF / "walking_fly1_joint_angles.csv"
@@ -109,7 +109,7 @@ def test_engines_agree_on_mean_vertical_force(logs):
 def test_both_track_and_turn_the_ball_forward(logs):
     for engine, log in logs.items():
         assert tracking(log)["all"] < 0.06, engine
-        assert log.data["ball/rotation"][-1, 1] < -0.1, engine
+        assert forward_turn(log) > 0.1, engine
 
 
 @pytest.mark.xfail(strict=True, reason="0.043 in PyBullet, 0.045 in MuJoCo: the recorded stance paths lie up "
