@@ -168,6 +168,11 @@ class LogWriter:
         if self._pending >= self.flush_every:
             self.flush()
 
+    @property
+    def pending(self) -> int:
+        """Steps appended since the last flush."""
+        return self._pending
+
     def flush(self):
         n_new = self._pending
         if n_new == 0 or self._file is None:
@@ -197,10 +202,12 @@ class LogWriter:
     def close(self, status: str = "finished", message: str = ""):
         if self._file is None:
             return
-        self.flush()
+        import time as _t, os, sys; t0=_t.perf_counter(); pend=self._pending
+        self.flush(); t1=_t.perf_counter()
         self._file.attrs["status"] = status
         self._file.attrs["message"] = message
-        self._file.close()
+        self._file.close(); t2=_t.perf_counter()
+        if os.environ.get("S2S_T"): print("  close: flush %d steps %.1f, close %.1f" % (pend, (t1-t0)*1e3, (t2-t1)*1e3), file=sys.stderr)
         self._file = None
 
     def __enter__(self):

@@ -25,6 +25,7 @@ from scan2sim.processes import interrupts_deferred, worker_init
 from .log import Header, LogWriter, one_step
 
 SLOTS = 2
+MAX_UNFLUSHED = 4
 
 
 def open_log(path, header: Header, flush_every: int, engine=None, block: int = 0, beside: bool = True):
@@ -166,8 +167,8 @@ def _child(conn, path, header, flush_every, engine, slots):
     code = 0
     try:
         try:
-            # Every block the runner sends is flushed on arrival (its blocks are the flush interval).
-            writer = LogWriter(path, header, flush_every=1, chunk_steps=flush_every)
+            # Blocks are flushed by the loop below, not by the writer (its blocks are the flush interval).
+            writer = LogWriter(path, header, flush_every=sys.maxsize, chunk_steps=flush_every)
         except Exception as e:
             conn.send(("error", f"cannot create the log {path} ({e}); check the folder exists and is writable"))
             return
@@ -185,9 +186,16 @@ def _child(conn, path, header, flush_every, engine, slots):
                 k, n, small, state = payload
                 raw = {key: a[:n] for key, a in slots[k].items()}
                 raw.update(small)
-                writer.append_steps(engine.decode(raw), state)
+                writer.append_steps(engine.decode(raw), state)  # decode copies out of the slot
                 conn.send(("free", k))
-            elif kind == "close":
+            if kind in ("steps", "raw") and (not conn.poll() or writer.pending >= MAX_UNFLUSHED * flush_every):
+                # A block is flushed on arrival unless the next is already waiting: the end
+                # of a run sends short blocks faster than each flush's fixed cost, and the
+                # run waits for the writer to catch up. A kill loses the queued blocks,
+                # as it would have a moment earlier; a writer that cannot keep up still
+                # flushes every MAX_UNFLUSHED blocks.
+                writer.flush()
+            if kind == "close":
                 status, message, parent_overflow = payload
                 overflow = (engine.contact_overflow if engine is not None else 0) + parent_overflow
                 if overflow:

@@ -130,7 +130,7 @@ def _block_length(block: int, left: int) -> int:
     return min(block, left if left <= TAIL else -(-left // 2))
 
 
-TAIL = 64
+TAIL = 16
 
 
 def _diverged(t: float, problem: str) -> str:

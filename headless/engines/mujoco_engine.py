@@ -22,8 +22,8 @@ from ..source import ModelSource
 from ..treadmill import pitched_gravity
 from .base import Engine, Observation, Steps, place_ball, resolve_caps, torque_caps
 from .mujoco_native import kinematics_loop, step_loop
-from .mujoco_scene import (BODY_AFFINITY, BODY_TYPE, PARK, add_ball, add_floor, add_projectiles, stiffen_contacts,
-                           touching_only)
+from .mujoco_scene import (BODY_AFFINITY, BODY_TYPE, PARK, add_ball, add_floor, add_pair, add_projectiles,
+                           pair_with_scene, stiffen_contacts, touching_only)
 
 ARMATURE = 5e-2
 """Default hinge armature, as a fraction of total mass x extent² (see _add_armature)."""
@@ -242,8 +242,6 @@ class MuJoCoEngine(Engine):
         self._add_actuators()
         if scene.contact_links is not None:
             touching_only(self.spec, scene.contact_links)
-        for a, b in scene.self_collisions:
-            self.spec.add_pair(geomname1=self._collision_geom(a), geomname2=self._collision_geom(b))
         if scene.ball is not None:
             centre, pitch, fit = place_ball(self, scene.ball, stance_q or [start_q])
             self.spec.option.gravity = pitched_gravity(gravity(self.u) * self.physics.gravity / 9.81, pitch)
@@ -256,6 +254,9 @@ class MuJoCoEngine(Engine):
         add_projectiles(self.spec, scene.projectiles, self.u)
         self._add_sensors()
         stiffen_contacts(self.spec, self.timestep, self.physics.contact_softness)
+        for a, b in scene.self_collisions:
+            add_pair(self.spec, self._collision_geom(a), self._collision_geom(b))
+        pair_with_scene(self.spec)
         self._compile()
         self._index()
         self.start_q = {**self.start_q, **self._fixed}
@@ -296,10 +297,12 @@ class MuJoCoEngine(Engine):
             if j.name in hinges and j.type == mujoco.mjtJoint.mjJNT_HINGE and not j.armature:
                 j.armature = arm * self.u.inertia
 
-    def _collision_geom(self, link: str) -> str:
+    def _collision_geom(self, link: str):
         for g in self.spec.geoms:
             if g.parent.name == link and (g.contype or g.conaffinity):
-                return g.name
+                if not g.name:
+                    g.name = f"scan2sim_{link}_collision"
+                return g
         raise UserError(f"self-collision pair names link {link!r}, which has no collision shape in the model")
 
     def _lowest_point(self) -> float:

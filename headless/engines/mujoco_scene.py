@@ -1,8 +1,9 @@
 """The scene around the body in MuJoCo, added to the model's MjSpec: the treadmill
 ball on three hinges or the floor, projectiles, which links touch, and contacts stiff
 enough for a mm-sized body. Body geoms collide with the scene, not with each other
-(contype 2 / conaffinity 1 against the scene's 1 / 2), as in PyBullet. Positions in
-the model frame, SI; `units` are the file's."""
+(contype 2 / conaffinity 1 against the scene's 1 / 2), as in PyBullet; the compiled
+model carries those contacts as explicit pairs (pair_with_scene). Positions in the
+model frame, SI; `units` are the file's."""
 
 from __future__ import annotations
 
@@ -91,3 +92,62 @@ def stiffen_contacts(spec: mujoco.MjSpec, timestep: float, softness: float | Non
             g.solref = [STIFF_STEPS * timestep, 1.0]
         if np.allclose(g.solimp, MUJOCO_SOLIMP):
             g.solimp = [STIFF_IMPEDANCE, STIFF_IMPEDANCE, *MUJOCO_SOLIMP[2:]]
+
+
+MINVAL = 1e-15
+"""MuJoCo's mjMINVAL: a solmix below it counts as 0."""
+
+
+def contact_params(g1, g2) -> dict:
+    """The contact parameters MuJoCo gives a contact between two geoms (mj_contactParam):
+    the higher priority's condim, friction, solref and solimp; at equal priority condim
+    and each friction the larger, solimp and solref weighted by solmix (solref the
+    elementwise smaller where either is direct, i.e. negative); margins and gaps added."""
+    if g1.priority != g2.priority:
+        g = g1 if g1.priority > g2.priority else g2
+        condim, friction, solref, solimp = g.condim, np.asarray(g.friction), np.asarray(g.solref), np.asarray(g.solimp)
+    else:
+        w1, w2 = g1.solmix, g2.solmix
+        mix = 0.5 if w1 < MINVAL and w2 < MINVAL else 0.0 if w1 < MINVAL else 1.0 if w2 < MINVAL else w1 / (w1 + w2)
+        condim = max(g1.condim, g2.condim)
+        friction = np.maximum(g1.friction, g2.friction)
+        r1, r2 = np.asarray(g1.solref), np.asarray(g2.solref)
+        solref = mix * r1 + (1 - mix) * r2 if r1[0] > 0 and r2[0] > 0 else np.minimum(r1, r2)
+        solimp = mix * np.asarray(g1.solimp) + (1 - mix) * np.asarray(g2.solimp)
+    return dict(condim=int(condim), friction=[friction[0], friction[0], friction[1], friction[2], friction[2]],
+                solref=list(solref), solimp=list(solimp), margin=g1.margin + g2.margin, gap=g1.gap + g2.gap)
+
+
+def add_pair(spec: mujoco.MjSpec, g1, g2) -> None:
+    """An explicit contact pair with the parameters MuJoCo would mix for the two geoms
+    (a pair left at its defaults gets MuJoCo's metre-scale contact instead)."""
+    spec.add_pair(geomname1=g1.name, geomname2=g2.name, **contact_params(g1, g2))
+
+
+def _static(body) -> bool:
+    """The body is welded to the world: no joint on the way up and not mocap."""
+    while body is not None and body.name != "world":
+        if body.joints or body.mocap:
+            return False
+        body = body.parent
+    return True
+
+
+def pair_with_scene(spec: mujoco.MjSpec) -> None:
+    """Each body geom that collides with the scene becomes one explicit pair per scene geom
+    (parameters as MuJoCo mixes them), and every geom's contact masks go to 0. The
+    contacts are the same; MuJoCo only skips its broadphase over every colliding body,
+    which the masks then filtered down to these pairs (docs/performance.md). Pairs of two
+    bodies welded to the world are left out, as the broadphase leaves them out."""
+    body = [g for g in spec.geoms if g.contype == BODY_TYPE and g.conaffinity == BODY_AFFINITY]
+    scene = [g for g in spec.geoms if g.contype == SCENE_TYPE and g.conaffinity == SCENE_AFFINITY]
+    for k, g in enumerate(body + scene):
+        if not g.name:
+            g.name = f"scan2sim_geom_{k}"
+    for s in scene:
+        still = _static(s.parent)
+        for b in body:
+            if not (still and _static(b.parent)):
+                add_pair(spec, b, s)
+    for g in body + scene:
+        g.contype = g.conaffinity = 0
