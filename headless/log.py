@@ -173,9 +173,14 @@ class LogWriter:
         """Steps appended since the last flush."""
         return self._pending
 
-    def flush(self):
+    def flush(self, whole_chunks: bool = False):
+        """Write the buffered steps; with `whole_chunks`, only as many as fill whole HDF5
+        chunks (the rest stay buffered): a flush that ends inside a chunk writes that
+        whole chunk, and writes it again with the next."""
         n_new = self._pending
-        if n_new == 0 or self._file is None:
+        if whole_chunks:
+            n_new = (self.n_complete + n_new) // self.chunk_steps * self.chunk_steps - self.n_complete
+        if n_new <= 0 or self._file is None:
             return
         f = self._file
         n = self.n_complete
@@ -185,9 +190,11 @@ class LogWriter:
             shape = (-1, *self._shapes[k])
             data = (np.asarray(blocks[0], dtype=float).reshape(shape) if len(blocks) == 1 else
                     np.concatenate([np.asarray(x, dtype=float).reshape(shape) for x in blocks]))
-            d.write_direct(np.ascontiguousarray(data), dest_sel=np.s_[n:n + n_new])
+            d.write_direct(np.ascontiguousarray(data[:n_new]), dest_sel=np.s_[n:n + n_new])
             blocks.clear()
-        self._pending = 0
+            if n_new < len(data):
+                blocks.append(data[n_new:])
+        self._pending -= n_new
         # Data first, then the count: a kill between the two only loses the newest block.
         f.flush()
         self.n_complete = n + n_new

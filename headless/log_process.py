@@ -26,6 +26,8 @@ from .log import Header, LogWriter, one_step
 
 SLOTS = 2
 MAX_UNFLUSHED = 4
+CHUNK = 128
+"""Steps per HDF5 chunk of the child's log (at most the flush interval)."""
 
 
 def open_log(path, header: Header, flush_every: int, engine=None, block: int = 0, beside: bool = True):
@@ -167,8 +169,8 @@ def _child(conn, path, header, flush_every, engine, slots):
     code = 0
     try:
         try:
-            # Blocks are flushed by the loop below, not by the writer (its blocks are the flush interval).
-            writer = LogWriter(path, header, flush_every=sys.maxsize, chunk_steps=flush_every)
+            # Blocks are flushed by the loop below, not by the writer.
+            writer = LogWriter(path, header, flush_every=sys.maxsize, chunk_steps=min(flush_every, CHUNK))
         except Exception as e:
             conn.send(("error", f"cannot create the log {path} ({e}); check the folder exists and is writable"))
             return
@@ -189,12 +191,12 @@ def _child(conn, path, header, flush_every, engine, slots):
                 writer.append_steps(engine.decode(raw), state)  # decode copies out of the slot
                 conn.send(("free", k))
             if kind in ("steps", "raw") and (not conn.poll() or writer.pending >= MAX_UNFLUSHED * flush_every):
-                # A block is flushed on arrival unless the next is already waiting: the end
-                # of a run sends short blocks faster than each flush's fixed cost, and the
-                # run waits for the writer to catch up. A kill loses the queued blocks,
-                # as it would have a moment earlier; a writer that cannot keep up still
+                # Whole chunks only, once nothing waits: the end of a run sends short blocks
+                # faster than a flush's fixed cost, and a flush ending inside a chunk
+                # writes it whole, again at the next. A kill loses the unflushed steps, as
+                # it would have a moment earlier; a writer that cannot keep up still
                 # flushes every MAX_UNFLUSHED blocks.
-                writer.flush()
+                writer.flush(whole_chunks=True)
             if kind == "close":
                 status, message, parent_overflow = payload
                 overflow = (engine.contact_overflow if engine is not None else 0) + parent_overflow

@@ -53,6 +53,25 @@ def test_unflushed_steps_are_not_read(tmp_path):
     assert log.n_steps == 8 and log.attrs["status"] == "running"
 
 
+def test_whole_chunk_flushes_keep_the_rest_buffered(tmp_path):
+    path = tmp_path / "run.h5"
+    w = LogWriter(path, _header(), flush_every=10 ** 6, chunk_steps=4)
+    for k in range(7):
+        w.append(_obs(k * 1e-3), {"s": np.array([k, -k])})
+    w.flush(whole_chunks=True)
+    assert (w.n_complete, w.pending) == (4, 3)
+    for k in range(7, 10):
+        w.append(_obs(k * 1e-3), {"s": np.array([k, -k])})
+    w.flush(whole_chunks=True)
+    assert (w.n_complete, w.pending) == (8, 2)
+    w.close()
+    log = read_log(path)
+    assert log.n_steps == 10
+    np.testing.assert_allclose(log.data["times"], np.arange(10) * 1e-3)
+    np.testing.assert_allclose(log.data["controller/s"][:, 1], -np.arange(10))
+    np.testing.assert_allclose(log.data["links/position"][:, 1, 0], np.arange(10))
+
+
 def test_not_a_log(tmp_path):
     p = tmp_path / "x.h5"
     with h5py.File(p, "w") as f:
