@@ -598,36 +598,44 @@ class MuJoCoEngine(Engine):
         """Per link and step: summed normal and friction force (SI, on the link) and the
         normal-force-weighted contact point, from the step's contact list."""
         n = len(sens)
-        normal, friction = np.zeros((n, nl, 3)), np.zeros((n, nl, 3))
         point = np.full((n, nl, 3), np.nan)
         if self._contact_span is None:
-            return normal, friction, point
+            return np.zeros((n, nl, 3)), np.zeros((n, nl, 3)), point
         slots = sens[:, self._contact_span].reshape(n, CONTACT_SLOTS, SLOT)
         found = slots[:, 0, 0].astype(int)
         self.contact_overflow += int(np.count_nonzero(found > CONTACT_SLOTS))
         step, slot = np.nonzero(np.arange(CONTACT_SLOTS) < np.minimum(found, CONTACT_SLOTS)[:, None])
         if not len(step):
-            return normal, friction, point
+            return np.zeros((n, nl, 3)), np.zeros((n, nl, 3)), point
         c = slots[step, slot]
         f, p, nrm, t1 = c[:, 1:4], c[:, 4:7], c[:, 7:10], c[:, 10:13]
         # MuJoCo's contact frame: normal from geom1 to geom2; the force is what geom1 exerts on geom2.
         fn = f[:, :1] * nrm
         ft = f[:, 1:2] * t1 + f[:, 2:3] * np.cross(nrm, t1)
-        weight = np.abs(f[:, 0])
-        acc = np.zeros((n, nl, 3))
-        wsum, count = np.zeros((n, nl)), np.zeros((n, nl))
+        weight = np.abs(f[:, 0]) + 1e-300
         g = geom[step, slot].astype(int)
-        for side, sign in ((0, -1.0), (1, 1.0)):
-            row = self._geom_row[g[:, side]]
-            on = row >= 0
-            at = (step[on], row[on])
-            np.add.at(normal, at, sign * fn[on])
-            np.add.at(friction, at, sign * ft[on])
-            np.add.at(acc, at, (weight[on] + 1e-300)[:, None] * p[on])
-            np.add.at(wsum, at, weight[on] + 1e-300)
-            np.add.at(count, at, 1)
-        touch = count > 0
-        point[touch] = acc[touch] / wsum[touch][:, None]
+        # Both sides of each contact, as (link-step index, sign): the force acts on geom2, its
+        # reaction on geom1. Sums over the touched (step, link) cells only.
+        rows = [self._geom_row[g[:, side]] for side in (0, 1)]
+        on = [r >= 0 for r in rows]
+        at = np.concatenate([step[o] * nl + r[o] for r, o in zip(rows, on)])
+        sign = np.concatenate([np.full(int(o.sum()), s) for o, s in zip(on, (-1.0, 1.0))])
+        pick = np.concatenate([np.flatnonzero(o) for o in on])
+
+        where, at = np.unique(at, return_inverse=True)
+
+        def total(values):
+            return np.bincount(at, weights=values, minlength=len(where))
+
+        def vector(v):
+            out = np.zeros((n * nl, 3))
+            out[where] = np.stack([total(v[pick, j] * sign) for j in range(3)], axis=-1)
+            return out.reshape(n, nl, 3)
+
+        normal, friction = vector(fn), vector(ft)
+        w = weight[pick]
+        centre = np.stack([total(w * p[pick, j]) for j in range(3)], axis=-1) / total(w)[:, None]
+        point.reshape(-1, 3)[where] = centre
         u = self.u
         return normal / u.force, friction / u.force, point / u.length
 
