@@ -86,11 +86,17 @@ def test_scene_pairs_replace_the_broadphase():
     spec = mujoco.MjSpec()
     body = spec.worldbody.add_body(name="leg", pos=[0, 0, 0.09])
     body.add_freejoint()
-    body.add_geom(size=[0.05, 0, 0], contype=2, conaffinity=1)
+    body.add_geom(name="foot", size=[0.05, 0, 0], contype=2, conaffinity=1)
     body.add_geom(size=[0.02, 0, 0], contype=0, conaffinity=0)  # a visual shape: no pair
     spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 1], contype=1, conaffinity=2)
     spec.worldbody.add_geom(name="post", size=[0.01, 0, 0], contype=2, conaffinity=1)  # welded to the world
+    shy = spec.worldbody.add_body(name="shy", pos=[1, 0, 0.09])
+    shy.add_freejoint()
+    shy.add_geom(size=[0.05, 0, 0], contype=2, conaffinity=1)
+    spec.add_exclude(bodyname1="shy", bodyname2="world")
     pair_with_scene(spec)
     m = spec.compile()
     assert not m.geom_contype.any() and not m.geom_conaffinity.any()
-    assert m.npair == 1  # leg-floor; post-floor are both welded to the world, as MuJoCo skips them
+    # leg-floor only: post-floor are both welded to the world and shy-floor are excluded, as MuJoCo skips them
+    names = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, int(g)) for g in (m.pair_geom1[0], m.pair_geom2[0])}
+    assert m.npair == 1 and names == {"foot", "floor"}

@@ -137,17 +137,19 @@ def pair_with_scene(spec: mujoco.MjSpec) -> None:
     """Each body geom that collides with the scene becomes one explicit pair per scene geom
     (parameters as MuJoCo mixes them), and every geom's contact masks go to 0. The
     contacts are the same; MuJoCo only skips its broadphase over every colliding body,
-    which the masks then filtered down to these pairs (docs/performance.md). Pairs of two
-    bodies welded to the world are left out, as the broadphase leaves them out."""
+    which the masks then filtered down to these pairs (docs/performance.md). Pairs the
+    broadphase leaves out are left out: two bodies welded to the world, and bodies the
+    file's <exclude>s name."""
     body = [g for g in spec.geoms if g.contype == BODY_TYPE and g.conaffinity == BODY_AFFINITY]
     scene = [g for g in spec.geoms if g.contype == SCENE_TYPE and g.conaffinity == SCENE_AFFINITY]
     for k, g in enumerate(body + scene):
         if not g.name:
             g.name = f"scan2sim_geom_{k}"
+    excluded = {frozenset((e.bodyname1, e.bodyname2)) for e in spec.excludes}
     for s in scene:
         still = _static(s.parent)
         for b in body:
-            if not (still and _static(b.parent)):
+            if not (still and _static(b.parent)) and frozenset((b.parent.name, s.parent.name)) not in excluded:
                 add_pair(spec, b, s)
     for g in body + scene:
         g.contype = g.conaffinity = 0
