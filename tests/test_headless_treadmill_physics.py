@@ -101,7 +101,8 @@ def test_without_armature_mujoco_forces_are_physical(logs, tmp_path):
     assert peak <= 5 and peak < 0.1 * peak_contact_force(logs["mujoco"])
 
 
-@pytest.mark.xfail(strict=True, reason="MuJoCo's mean vertical force is 51 x PyBullet's")
+@pytest.mark.xfail(strict=True, reason="MuJoCo's mean vertical force is 51 x PyBullet's, and PyBullet's is not "
+                                       "converged (0.12-6.85 x with 10-3000 solver iterations)")
 def test_engines_agree_on_mean_vertical_force(logs):
     assert between_engines(logs["pybullet"], logs["mujoco"])["vertical_force_ratio"] == pytest.approx(1, abs=0.3)
 
@@ -113,7 +114,8 @@ def test_both_track_and_turn_the_ball_forward(logs):
 
 
 @pytest.mark.xfail(strict=True, reason="0.043 in PyBullet, 0.045 in MuJoCo: the recorded stance paths lie up "
-                                       "to 0.5 mm off any sphere of the ball's radius, and the ball stops the tarsi")
+                                       "to 0.5 mm off any sphere of the ball's radius, and the ball stops the tarsi "
+                                       "(PyBullet converged, 3000 iterations: 0.014, LH duty 0.30)")
 def test_both_track_within_003_rad(logs):
     assert max(tracking(log)["all"] for log in logs.values()) <= 0.03
 
