@@ -209,12 +209,10 @@ class LogWriter:
     def close(self, status: str = "finished", message: str = ""):
         if self._file is None:
             return
-        import time as _t, os, sys; t0=_t.perf_counter(); pend=self._pending
-        self.flush(); t1=_t.perf_counter()
+        self.flush()
         self._file.attrs["status"] = status
         self._file.attrs["message"] = message
-        self._file.close(); t2=_t.perf_counter()
-        if os.environ.get("S2S_T"): print("  close: flush %d steps %.1f, close %.1f" % (pend, (t1-t0)*1e3, (t2-t1)*1e3), file=sys.stderr)
+        self._file.close()
         self._file = None
 
     def __enter__(self):
