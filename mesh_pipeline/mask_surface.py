@@ -307,9 +307,11 @@ def _slab(offsets, x0, x1, shape, closed, z0, z1, table, count, edges, spread, g
     """Surface of the cubes between planes z0 and z1 (vertex z relative to z0)."""
     nz, ny, nx = shape
     sh = 1 if closed else 0
-    X = np.empty((2, ny + 1, nx + 1), np.int32)
-    Y = np.empty((2, ny + 1, nx + 1), np.int32)
-    Z = np.empty((ny + 1, nx + 1), np.int32)
+    # Edge ids by voxel index + sh. A closed volume's cubes reach voxel n (the virtual
+    # border), and each cube reads all its 12 edges, crossed or not: up to index n + 1.
+    X = np.empty((2, ny + 2, nx + 2), np.int32)
+    Y = np.empty((2, ny + 2, nx + 2), np.int32)
+    Z = np.empty((ny + 2, nx + 2), np.int32)
     buf = np.empty((nx + 2, 3), np.int64)
     cubes = np.empty((nx + 2, 2), np.int64)
     rows = np.empty((4, 2), np.int64)

@@ -131,6 +131,23 @@ def test_mask_surface_open_at_the_border_and_closed_on_request():
         check_closed_surface(vc, fc)
 
 
+def test_closed_mask_surface_stays_inside_its_arrays():
+    """The kernel's own Python (numba does not check bounds) on a closed volume whose
+    mask touches every border: a cube at the far border reads edge ids one past the
+    near-border ones, which once read past the arrays and crashed a run."""
+    from scan2sim.mesh_pipeline import mask_surface as ms
+    m = np.zeros((3, 4, 5), bool)
+    m[:, 1:, 2:] = True
+    m[1, 0, 0] = True
+    r = runs.find_runs(m, True)
+    table, count = ms.TABLES[True]
+    grey, levels = np.zeros((0, 0, 0), np.uint8), ms.grey_levels(0.0)
+    v, f = ms._slab.py_func(r.offsets, r.x0, r.x1, r.shape, True, -1, m.shape[0], table, count, ms._EDGES,
+                            ms._SPREAD, grey, levels)
+    vc, fc = mask_surface(m, slabs=1, progress=False, closed=True)
+    assert len(f) == len(fc) and len(v) == len(vc)
+
+
 def test_mask_surface_does_not_depend_on_slabs():
     m = next(random_masks(1, 7, pad=True))
     one = mask_surface(m, slabs=1, progress=False)
