@@ -100,3 +100,19 @@ def test_scene_pairs_replace_the_broadphase():
     # leg-floor only: post-floor are both welded to the world and shy-floor are excluded, as MuJoCo skips them
     names = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, int(g)) for g in (m.pair_geom1[0], m.pair_geom2[0])}
     assert m.npair == 1 and names == {"foot", "floor"}
+
+
+def test_unnamed_geoms_are_named_for_their_pairs():
+    spec = mujoco.MjSpec()
+    body = spec.worldbody.add_body(name="leg", pos=[0, 0, 0.03])
+    body.add_freejoint()
+    body.add_geom(size=[0.05, 0, 0], contype=0, conaffinity=0)
+    body.add_geom(size=[0.05, 0, 0], contype=2, conaffinity=1)
+    spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 1], contype=1, conaffinity=2)
+    pair_with_scene(spec)
+    m = spec.compile()
+    names = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, int(g)) for g in (m.pair_geom1[0], m.pair_geom2[0])}
+    assert m.npair == 1 and names == {"scan2sim_leg_geom1", "scan2sim_world_geom0"}
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    assert d.ncon == 1

@@ -300,8 +300,6 @@ class MuJoCoEngine(Engine):
     def _collision_geom(self, link: str):
         for g in self.spec.geoms:
             if g.parent.name == link and (g.contype or g.conaffinity):
-                if not g.name:
-                    g.name = f"scan2sim_{link}_collision"
                 return g
         raise UserError(f"self-collision pair names link {link!r}, which has no collision shape in the model")
 

@@ -118,10 +118,18 @@ def contact_params(g1, g2) -> dict:
                 solref=list(solref), solimp=list(solimp), margin=g1.margin + g2.margin, gap=g1.gap + g2.gap)
 
 
+def _named(g) -> str:
+    """The geom's name; an unnamed one is named after its body and place in it (a pair
+    names its geoms)."""
+    if not g.name:
+        g.name = f"scan2sim_{g.parent.name}_geom{g.parent.geoms.index(g)}"
+    return g.name
+
+
 def add_pair(spec: mujoco.MjSpec, g1, g2) -> None:
     """An explicit contact pair with the parameters MuJoCo would mix for the two geoms
     (a pair left at its defaults gets MuJoCo's metre-scale contact instead)."""
-    spec.add_pair(geomname1=g1.name, geomname2=g2.name, **contact_params(g1, g2))
+    spec.add_pair(geomname1=_named(g1), geomname2=_named(g2), **contact_params(g1, g2))
 
 
 def _static(body) -> bool:
@@ -142,14 +150,11 @@ def pair_with_scene(spec: mujoco.MjSpec) -> None:
     file's <exclude>s name."""
     body = [g for g in spec.geoms if g.contype == BODY_TYPE and g.conaffinity == BODY_AFFINITY]
     scene = [g for g in spec.geoms if g.contype == SCENE_TYPE and g.conaffinity == SCENE_AFFINITY]
-    for k, g in enumerate(body + scene):
-        if not g.name:
-            g.name = f"scan2sim_geom_{k}"
+    moving = [b for b in body if not _static(b.parent)]
     excluded = {frozenset((e.bodyname1, e.bodyname2)) for e in spec.excludes}
     for s in scene:
-        still = _static(s.parent)
-        for b in body:
-            if not (still and _static(b.parent)) and frozenset((b.parent.name, s.parent.name)) not in excluded:
+        for b in (moving if _static(s.parent) else body):
+            if frozenset((b.parent.name, s.parent.name)) not in excluded:
                 add_pair(spec, b, s)
     for g in body + scene:
         g.contype = g.conaffinity = 0
