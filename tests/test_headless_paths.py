@@ -130,8 +130,9 @@ def test_mujoco_contacts_and_poses_match_mujocos_own_functions():
 
 def test_mujoco_c_step_loop_equals_the_python_loop(monkeypatch):
     """mujoco_loop.c records bit for bit what the Python loop records, including a
-    projectile thrown in the middle of a block, and its kinematics decode them to the
-    same link poses, centre of mass and ball spin."""
+    projectile thrown in the middle of a block; the body poses both copy from the steps
+    are MuJoCo's kinematics of the recorded states, and decode to the same link poses,
+    centre of mass and ball spin."""
     from scan2sim.headless.controllers.replay import Replay
     from scan2sim.headless.engines import make_engine, mujoco_native
     from scan2sim.headless.scene import Physics, Projectile
@@ -152,6 +153,10 @@ def test_mujoco_c_step_loop_equals_the_python_loop(monkeypatch):
             raw = e.plan_raw(e.columns(plan.position_names), plan.q, plan.qd, np.full(k, plan.kp),
                              np.full(k, plan.kd), np.full(k, plan.max_force))
             assert (mujoco_native.step_loop() is not None) == native
+            # The poses copied from each next step's forward pass are the recorded states' own.
+            again = e._kinematics_of(raw["qpos"], e._ball_joints())
+            for key, value in zip(("xpos", "xquat", "xipos", "xaxis"), again):
+                np.testing.assert_array_equal(raw[key], value, err_msg=key)
             return raw, e.time, len(e._pending), vars(e.decode(raw))
         finally:
             e.close()
@@ -166,3 +171,37 @@ def test_mujoco_c_step_loop_equals_the_python_loop(monkeypatch):
         np.testing.assert_array_equal(sa[key], sb[key], err_msg=key)
     assert sa["ball_angular_velocity"] is not None
     assert np.ptp(a["qpos"][:, -7]) > 0  # the projectile flew
+
+
+def test_mujoco_rk4_run_decodes_poses_from_its_states():
+    """RK4's later stages leave d's kinematics at a midpoint state, not the one a step
+    started from: such a run records no poses in the step loop, and decode computes each
+    row's from its recorded state."""
+    import mujoco
+    from scan2sim.headless.engines import make_engine
+    from scan2sim.headless.scene import Physics
+    from scan2sim.headless.source import open_source
+
+    src = open_source(SDF, "mujoco", "mm-g", allow_outside_paths=True)
+    e = make_engine(src, Scene("treadmill"), Physics())
+    try:
+        ctrl = Replay(ANGLES)
+        set_up(e, ctrl, holds_tether=True)
+        e.m.opt.integrator = int(mujoco.mjtIntegrator.mjINT_RK4)
+        plan = ctrl.plan(np.arange(20) * e.timestep)
+        k = len(plan.position_names)
+        raw = e.plan_raw(e.columns(plan.position_names), plan.q, plan.qd, np.full(k, plan.kp),
+                         np.full(k, plan.kd), np.full(k, plan.max_force))
+        assert "xpos" not in raw
+        steps = e.decode(raw)
+        scratch = mujoco.MjData(e.m)
+        for i in (0, 19):
+            scratch.qpos[:] = raw["qpos"][i]
+            mujoco.mj_kinematics(e.m, scratch)
+            np.testing.assert_allclose(steps.link_pos[i], scratch.xpos[e._body] / e.u.length, rtol=0, atol=1e-15)
+        scratch.qpos[:] = raw["qpos"][18]
+        mujoco.mj_kinematics(e.m, scratch)
+        assert not np.allclose(e.d.xpos, scratch.xpos, rtol=0, atol=1e-12)  # why: d's are not the start state's
+    finally:
+        e.close()
+        src.close()

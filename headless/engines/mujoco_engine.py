@@ -412,14 +412,27 @@ class MuJoCoEngine(Engine):
     def raw_layout(self) -> dict[str, tuple[tuple, type]]:
         """Per-step shape and dtype of each array plan_raw records."""
         m, f = self.m, np.float64
-        return {"qpos": ((m.nq,), f), "qvel": ((m.nv,), f), "sens": ((m.nsensordata,), f),
-                "geom": ((CONTACT_SLOTS, 2), np.int32), "act": ((m.nv,), f)}
+        layout = {"qpos": ((m.nq,), f), "qvel": ((m.nv,), f), "sens": ((m.nsensordata,), f),
+                  "geom": ((CONTACT_SLOTS, 2), np.int32), "act": ((m.nv,), f)}
+        if self._poses_in_loop():
+            layout.update(xpos=((m.nbody, 3), f), xquat=((m.nbody, 4), f), xipos=((m.nbody, 3), f),
+                          xaxis=((len(self._ball_joints()), 3), f))
+        return layout
+
+    def _poses_in_loop(self) -> bool:
+        """Whether the step loop records the body poses: a step's forward pass computes them
+        for the state it starts from (the previous row's), except under RK4, whose later
+        stages overwrite them."""
+        return self.m.opt.integrator != int(mujoco.mjtIntegrator.mjINT_RK4)
+
+    def _ball_joints(self) -> np.ndarray:
+        return np.asarray(self._ball_jnt if self._ball_jnt is not None else [], dtype=np.int32)
 
     def plan_raw(self, cols, q, qd, kp, kd, max_force, out: dict | None = None) -> dict:
         """The step loop with nothing in Python but the ctrl update, mj_step and copies of
-        what only the step knows (state, contacts, actuator forces) into `out` (arrays with
-        a leading step axis, e.g. shared memory); `decode` computes the rest (link poses,
-        centre of mass) from the state and makes them observations."""
+        what the step computed (state, contacts, actuator forces, body poses) into `out`
+        (arrays with a leading step axis, e.g. shared memory); `decode` makes them
+        observations."""
         cols = np.asarray(cols, dtype=int)
         n = len(q)
         self.set_position_targets(cols, q[0], qd[0], kp, kd, max_force)
@@ -450,16 +463,21 @@ class MuJoCoEngine(Engine):
 
     def _plan_native(self, loop, raw, full, ctrl_lo, n):
         """plan_raw's loop in C (mujoco_loop.c), stopping where a projectile is due."""
-        fn, step = loop
+        fn, step, kinematics = loop
         full = np.ascontiguousarray(full)
         arrays = [raw[k] for k in ("qpos", "qvel", "sens", "geom", "act")]
-        assert all(a.flags.c_contiguous for a in arrays)
+        joints = self._ball_joints()
+        poses = [raw[k] for k in ("xpos", "xquat", "xipos")] if "xpos" in raw else []
+        assert all(a.flags.c_contiguous for a in arrays + poses)
+        pose_args = [a.ctypes.data for a in poses] + [joints.ctypes.data, len(joints), raw["xaxis"].ctypes.data] \
+            if poses else [None, None, None, None, 0, None]
         time = ctypes.c_double(self.time)
         i = 0
         while i < n:
             due = self.scene.projectiles[self._pending[0]].time if self._pending else np.inf
-            i = fn(step, self.m._address, self.d._address, i, n, ctrl_lo, full.shape[1], full.ctypes.data,
-                   CONTACT_SLOTS, ctypes.byref(time), self.timestep, due, *(a.ctypes.data for a in arrays))
+            i = fn(step, kinematics, self.m._address, self.d._address, i, n, ctrl_lo, full.shape[1],
+                   full.ctypes.data, CONTACT_SLOTS, ctypes.byref(time), self.timestep, due,
+                   *(a.ctypes.data for a in arrays), *pose_args)
             self.time = time.value
             if i < n:
                 thrown = len(self._pending)
@@ -471,14 +489,29 @@ class MuJoCoEngine(Engine):
         m, d = self.m, self.d
         qpos, qvel, sens, act = self._qpos, self._qvel, self._sens, self._qfrc_actuator
         RQ, RV, RS, RG, RA = (raw[k] for k in ("qpos", "qvel", "sens", "geom", "act"))
+        poses = "xpos" in raw
+        joints = self._ball_joints()
+
+        def copy_poses(i):  # as the C loop: row i's kinematics are d's before the next step
+            raw["xpos"][i], raw["xquat"][i], raw["xipos"][i] = d.xpos, d.xquat, d.xipos
+            raw["xaxis"][i] = d.xaxis[joints]
+
         nu = m.nu
         step, dt = mujoco.mj_step, self.timestep
+        fresh = True  # nothing stepped since the last throw: d's kinematics belong to no row
         for i in range(n):
-            if self._pending:
+            if self._due():
+                if poses and not fresh:
+                    mujoco.mj_kinematics(m, d)
+                    copy_poses(i - 1)
                 self._throw()
+                fresh = True
             ctrl[:] = full[i]
             step(m, d)
             self.time += dt
+            if poses and not fresh:
+                copy_poses(i - 1)
+            fresh = False
             RQ[i] = qpos
             RV[i] = qvel
             RS[i] = sens
@@ -486,6 +519,9 @@ class MuJoCoEngine(Engine):
             RG[i, :len(g)] = g[:CONTACT_SLOTS]
             if nu:
                 RA[i] = act
+        if poses and not fresh:
+            mujoco.mj_kinematics(m, d)
+            copy_poses(n - 1)
 
     def quick(self, raw) -> Steps:
         """What the divergence check needs (time, q, qd, the free roots' positions as link
@@ -515,8 +551,11 @@ class MuJoCoEngine(Engine):
             q, qd = q / self._pos_scale, qd / self._pos_scale
         return q, qd
 
+    def _due(self) -> bool:
+        return bool(self._pending) and self.scene.projectiles[self._pending[0]].time <= self.time + 1e-12
+
     def _throw(self):
-        while self._pending and self.scene.projectiles[self._pending[0]].time <= self.time + 1e-12:
+        while self._due():
             k = self._pending.pop(0)
             p = self.scene.projectiles[k]
             j = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_JOINT, f"scan2sim_projectile_{k}")
@@ -549,6 +588,8 @@ class MuJoCoEngine(Engine):
 
     def observe(self) -> Observation:
         raw = self._raw(1)
+        for k in ("xpos", "xquat", "xipos", "xaxis"):  # d's are the last step's start: computed afresh
+            raw.pop(k, None)
         raw["qpos"][0], raw["qvel"][0], raw["sens"][0], raw["act"][0] = self._qpos, self._qvel, self._sens, \
             self._qfrc_actuator
         g = self.d.contact.geom
@@ -556,17 +597,32 @@ class MuJoCoEngine(Engine):
         raw["time"] = np.array([self.time])
         return self.decode(raw).row(0)
 
-    def _kinematics(self, qpos, qvel):
-        """Link poses, centre of mass and the ball's angular velocity at each recorded state,
-        from MuJoCo's own kinematics on a scratch MjData (consistent with the joint state,
-        where the step's arrays hold the poses from before its integration)."""
+    def _kinematics(self, qpos, qvel, raw=None):
+        """Link poses, centre of mass and the ball's angular velocity at each recorded state:
+        the step loop's copies where it made them (raw's xpos, ...), else MuJoCo's own
+        kinematics of each state on a scratch MjData."""
         m, u = self.m, self.u
+        joints = self._ball_joints()
+        if raw is not None and "xpos" in raw:
+            xpos, xquat, xipos, axes = raw["xpos"], raw["xquat"], raw["xipos"], raw["xaxis"]
+        else:
+            xpos, xquat, xipos, axes = self._kinematics_of(qpos, joints)
+        body, fly = self._body, self._fly_bodies
+        w = m.body_mass[fly]
+        com = (w / max(w.sum(), 1e-300)) @ xipos[:, fly]
+        # The ball's three hinges sit in one body on the world: its angular velocity is the
+        # sum of their world axes times their rates.
+        spin = (qvel[:, None, m.jnt_dofadr[joints]] @ axes)[:, 0] if len(joints) else None
+        return xpos[:, body] / u.length, xquat[:, body], com / u.length, spin
+
+    def _kinematics_of(self, qpos, joints):
+        """Every body's pose and centre of mass, and the given joints' axes, at each state."""
+        m = self.m
         if self._kin is None:
             self._kin = mujoco.MjData(m)
         k = self._kin
         n = len(qpos)
         xpos, xquat, xipos = np.empty((n, m.nbody, 3)), np.empty((n, m.nbody, 4)), np.empty((n, m.nbody, 3))
-        joints = np.asarray(self._ball_jnt if self._ball_jnt is not None else [], dtype=np.int32)
         axes = np.empty((n, len(joints), 3))
         # The C loop pays off over many states; a single observation is cheaper in Python.
         native = kinematics_loop() if n > 4 else None
@@ -584,13 +640,7 @@ class MuJoCoEngine(Engine):
                 xquat[i] = kr
                 xipos[i] = ki
                 axes[i] = ka[joints]
-        body, fly = self._body, self._fly_bodies
-        w = m.body_mass[fly]
-        com = (w / max(w.sum(), 1e-300)) @ xipos[:, fly]
-        # The ball's three hinges sit in one body on the world: its angular velocity is the
-        # sum of their world axes times their rates.
-        spin = (qvel[:, None, m.jnt_dofadr[joints]] @ axes)[:, 0] if len(joints) else None
-        return xpos[:, body] / u.length, xquat[:, body], com / u.length, spin
+        return xpos, xquat, xipos, axes
 
     def _contacts(self, sens, geom, nl):
         """Per link and step: summed normal and friction force (SI, on the link) and the
@@ -646,7 +696,7 @@ class MuJoCoEngine(Engine):
         # A welded joint's torque is carried inside the rigid body MuJoCo made of it: not computed.
         tau = np.full(q.shape, np.nan)
         tau[:, self._live] = (raw["applied"] + raw["act"][:, self._vadr]) / self._force_scale[self._live]
-        pos, quat, com, ball = self._kinematics(raw["qpos"], raw["qvel"])
+        pos, quat, com, ball = self._kinematics(raw["qpos"], raw["qvel"], raw)
         normal, friction, point = self._contacts(raw["sens"], raw["geom"], nl)
         steps = Steps(raw["time"], q, qd, tau, pos, quat, normal, friction, point, com)
         if self._ball_jnt is not None:

@@ -51,11 +51,12 @@ def _functions():
             mj = ctypes.CDLL(str(next(_mujoco_dir().glob("libmujoco.so*"))))
             P, N, D = ctypes.c_void_p, ctypes.c_int, ctypes.c_double
             plan, kin = lib.scan2sim_plan, lib.scan2sim_kinematics
-            plan.argtypes = [P, P, P, N, N, N, N, P, N, P, D, D, P, P, P, P, P]
+            plan.argtypes = [P, P, P, P, N, N, N, N, P, N, P, D, D, P, P, P, P, P, P, P, P, P, N, P]
             plan.restype = N
             kin.argtypes = [P, P, P, N, P, P, P, P, P, N, P]
             kin.restype = None
-            fns = {"plan": (plan, _address(mj.mj_step)), "kinematics": (kin, _address(mj.mj_kinematics))}
+            step, kinematics = _address(mj.mj_step), _address(mj.mj_kinematics)
+            fns = {"plan": (plan, step, kinematics), "kinematics": (kin, kinematics)}
         except (OSError, subprocess.CalledProcessError, StopIteration, AttributeError):
             fns = None
     _loaded["fns"] = fns
@@ -63,7 +64,8 @@ def _functions():
 
 
 def step_loop():
-    """The C step loop and mj_step's address to hand it, or None: the Python loop runs."""
+    """The C step loop and the addresses of mj_step and mj_kinematics to hand it, or None:
+    the Python loop runs."""
     fns = _functions()
     return fns["plan"] if fns else None
 
