@@ -20,7 +20,7 @@ from multiprocessing import Pipe
 import numpy as np
 
 from scan2sim.errors import UserError
-from scan2sim.processes import interrupts_deferred, worker_init
+from scan2sim.processes import interrupts_deferred, keep_freed_memory, worker_init
 
 from .log import Header, LogWriter, one_step
 
@@ -166,6 +166,7 @@ class LogProcess:
 
 def _child(conn, path, header, flush_every, engine, slots):
     worker_init()
+    keep_freed_memory()  # each block decodes into, and flushes from, arrays of the same sizes
     code = 0
     try:
         try:

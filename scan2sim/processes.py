@@ -34,6 +34,22 @@ def die_with_parent() -> None:
             os._exit(1)
 
 
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+
+
+def keep_freed_memory() -> None:
+    """Ask glibc's malloc to keep freed memory for reuse (no trimming, large blocks from
+    the heap rather than their own mappings), for a process that allocates and frees
+    arrays of the same sizes over and over: every block it gives back to the kernel
+    costs a page fault per page when it is taken again. A no-op without glibc."""
+    try:
+        libc = ctypes.CDLL(None)
+        libc.mallopt(_M_TRIM_THRESHOLD, 1 << 30)
+        libc.mallopt(_M_MMAP_THRESHOLD, 1 << 25)  # glibc's largest
+    except (OSError, AttributeError):
+        pass
+
+
 def worker_init() -> None:
     """Initializer for pool workers: die with the parent; Ctrl-C goes to the parent,
     which stops the pool, rather than printing a traceback from every worker."""

@@ -143,6 +143,9 @@ class MuJoCoEngine(Engine):
         fly = [b for n, b in bodies.items() if n and not n.startswith("scan2sim_")]
         self._fly_bodies = np.array(fly, dtype=int)
         self.total_mass = float(m.body_mass[self._fly_bodies].sum() / self.u.mass)
+        w = m.body_mass[self._fly_bodies]
+        self._fly_share = np.zeros(m.nbody)
+        self._fly_share[self._fly_bodies] = w / max(w.sum(), 1e-300)
         self._ball_jnt = None
         self._ball_body = bodies.get("scan2sim_ball")
         if self._ball_body is not None:
@@ -607,13 +610,14 @@ class MuJoCoEngine(Engine):
             xpos, xquat, xipos, axes = raw["xpos"], raw["xquat"], raw["xipos"], raw["xaxis"]
         else:
             xpos, xquat, xipos, axes = self._kinematics_of(qpos, joints)
-        body, fly = self._body, self._fly_bodies
-        w = m.body_mass[fly]
-        com = (w / max(w.sum(), 1e-300)) @ xipos[:, fly]
+        body = self._body
+        # The fly's centre of mass: every body's weighted by its share of the fly's mass
+        # (zero for the rest), one matrix product per state.
+        com = xipos.transpose(0, 2, 1) @ self._fly_share
         # The ball's three hinges sit in one body on the world: its angular velocity is the
         # sum of their world axes times their rates.
         spin = (qvel[:, None, m.jnt_dofadr[joints]] @ axes)[:, 0] if len(joints) else None
-        return xpos[:, body] / u.length, xquat[:, body], com / u.length, spin
+        return xpos.take(body, axis=1) / u.length, xquat.take(body, axis=1), com / u.length, spin
 
     def _kinematics_of(self, qpos, joints):
         """Every body's pose and centre of mass, and the given joints' axes, at each state."""
