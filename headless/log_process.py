@@ -79,10 +79,16 @@ class LogProcess:
         self._conn, child = Pipe()
         sys.stdout.flush()
         sys.stderr.flush()
-        pid = os.fork()
-        if pid == 0:
-            self._conn.close()
-            _child(child, path, header, flush_every, engine, self.slots)
+        if engine is not None:
+            engine.fork_advice(keep_out=True)
+        try:
+            pid = os.fork()
+            if pid == 0:
+                self._conn.close()
+                _child(child, path, header, flush_every, engine, self.slots)
+        finally:
+            if engine is not None:
+                engine.fork_advice(keep_out=False)
         child.close()
         self.pid = pid
         self._expect("ready")

@@ -113,6 +113,11 @@ class Engine(ABC):
         controller computes the muscles' forces itself. Engines that do not simulate a
         file's muscles have nothing to mute."""
 
+    def fork_advice(self, keep_out: bool) -> None:
+        """Called before (keep_out) and after the log process is forked: the engine may keep
+        state that the child never reads out of it, so that the run's next writes to it
+        copy nothing (copy-on-write). Engines without such state do nothing."""
+
     def physics_notes(self) -> dict:
         """What the engine changed of the physics asked for, or how it ran, for the log's
         physics record (engine-specific keys)."""

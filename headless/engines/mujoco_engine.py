@@ -21,7 +21,7 @@ from ..scene import Physics, Scene
 from ..source import ModelSource
 from ..treadmill import pitched_gravity
 from .base import Engine, Observation, Steps, place_ball, resolve_caps, torque_caps
-from .mujoco_native import kinematics_loop, step_loop
+from .mujoco_native import fork_advice, kinematics_loop, step_loop
 from .mujoco_scene import (BODY_AFFINITY, BODY_TYPE, PARK, add_ball, add_floor, add_pair, add_projectiles,
                            pair_with_scene, stiffen_contacts, touching_only)
 
@@ -271,6 +271,12 @@ class MuJoCoEngine(Engine):
 
     def physics_notes(self) -> dict:
         return {"mujoco_step_loop": self.loop_kind}
+
+    def fork_advice(self, keep_out: bool) -> None:
+        # The log process decodes recorded arrays; it never reads the simulation's MjData.
+        advise = fork_advice()
+        if advise is not None and self.d is not None:
+            advise(self.d._address, int(keep_out))
 
     def _add_sensors(self):
         """The contacts of each step, computed by MuJoCo in the step itself: one sensor

@@ -8,7 +8,10 @@
    MuJoCo's version). Results are bit-identical to the Python loop
    (tests/test_headless_paths.py). */
 
+#include <stdint.h>
 #include <string.h>
+#include <sys/mman.h>
+#include <unistd.h>
 
 #include <mujoco/mujoco.h>
 
@@ -85,4 +88,34 @@ void scan2sim_kinematics(step_fn kinematics, mjModel* m, mjData* d, int n, const
     kinematics(m, d);
     copy_poses(m, d, (size_t)i, xpos, xquat, xipos, joints, njoints, xaxis);
   }
+}
+
+
+/* Gives madvise's advice (MADV_DONTFORK before a fork, MADV_DOFORK after it) on the pages
+   wholly inside d's buffers (the pages at their ends hold other allocations too). Kept
+   out of a fork, the pages that the steps write next are not first copied
+   (copy-on-write) for a child that never reads them. Returns the bytes advised, or -1
+   where the system refused; 0 without MADV_DONTFORK. */
+long scan2sim_fork_advice(const mjData* d, int dontfork) {
+#ifdef MADV_DONTFORK
+  uintptr_t page = (uintptr_t)sysconf(_SC_PAGESIZE);
+  long total = 0;
+  void* start[2] = {d->buffer, d->arena};
+  size_t size[2] = {(size_t)d->nbuffer, (size_t)d->narena};
+  for (int k = 0; k < 2; k++) {
+    uintptr_t lo = ((uintptr_t)start[k] + page - 1) / page * page;
+    uintptr_t hi = ((uintptr_t)start[k] + size[k]) / page * page;
+    if (hi > lo) {
+      if (madvise((void*)lo, hi - lo, dontfork ? MADV_DONTFORK : MADV_DOFORK) != 0) {
+        return -1;
+      }
+      total += (long)(hi - lo);
+    }
+  }
+  return total;
+#else
+  (void)d;
+  (void)dontfork;
+  return 0;
+#endif
 }

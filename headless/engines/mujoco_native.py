@@ -1,4 +1,5 @@
-"""The C loops (mujoco_loop.c: the planned step loop, the log's kinematics), built on
+"""The C loops (mujoco_loop.c: the planned step loop, the kinematics of recorded states,
+the fork advice on an mjData's buffers), built on
 first use with the system C compiler against the headers of the installed MuJoCo, and
 cached per MuJoCo version and source. Without a compiler (or with SCAN2SIM_NATIVE=0)
 the engine runs the same loops in Python.
@@ -55,8 +56,11 @@ def _functions():
             plan.restype = N
             kin.argtypes = [P, P, P, N, P, P, P, P, P, N, P]
             kin.restype = None
+            advice = lib.scan2sim_fork_advice
+            advice.argtypes = [P, N]
+            advice.restype = ctypes.c_long
             step, kinematics = _address(mj.mj_step), _address(mj.mj_kinematics)
-            fns = {"plan": (plan, step, kinematics), "kinematics": (kin, kinematics)}
+            fns = {"plan": (plan, step, kinematics), "kinematics": (kin, kinematics), "fork_advice": advice}
         except (OSError, subprocess.CalledProcessError, StopIteration, AttributeError):
             fns = None
     _loaded["fns"] = fns
@@ -74,6 +78,12 @@ def kinematics_loop():
     """The C kinematics loop and mj_kinematics' address, or None."""
     fns = _functions()
     return fns["kinematics"] if fns else None
+
+
+def fork_advice():
+    """The C function that keeps an mjData's buffers out of a fork (and lets them back), or None."""
+    fns = _functions()
+    return fns["fork_advice"] if fns else None
 
 
 if __name__ == "__main__":
