@@ -10,6 +10,7 @@ single-process run leaves: the log up to its last flush."""
 
 from __future__ import annotations
 
+import gc
 import mmap
 import os
 import sys
@@ -171,6 +172,9 @@ class LogProcess:
 
 
 def _child(conn, path, header, flush_every, engine, slots):
+    # The collector leaves the objects inherited from the parent alone: walking them would
+    # write to (and so copy) every page they sit on.
+    gc.freeze()
     worker_init()
     keep_freed_memory()  # each block decodes into, and flushes from, arrays of the same sizes
     code = 0

@@ -3,6 +3,8 @@ block at a time (MuJoCo: raw arrays decoded in the log process) and a controller
 called every step with the observation; and the log written beside the run is the log
 written in its process."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -202,6 +204,53 @@ def test_mujoco_rk4_run_decodes_poses_from_its_states():
         scratch.qpos[:] = raw["qpos"][18]
         mujoco.mj_kinematics(e.m, scratch)
         assert not np.allclose(e.d.xpos, scratch.xpos, rtol=0, atol=1e-12)  # why: d's are not the start state's
+    finally:
+        e.close()
+        src.close()
+
+
+def _mapped(pid, address) -> bool:
+    for line in open(f"/proc/{pid}/maps"):
+        lo, hi = (int(x, 16) for x in line.split()[0].split("-"))
+        if lo <= address < hi:
+            return True
+    return False
+
+
+@pytest.mark.skipif(not Path("/proc/self/maps").exists(), reason="reads Linux's /proc maps")
+def test_log_process_is_forked_without_the_simulation_data(tmp_path):
+    """The log process never reads the simulation's MjData, so it is forked without its
+    buffers (no copy-on-write for the run's next steps); the parent's memory forks as
+    usual again after, so that a later fork can read it."""
+    import os
+    from scan2sim.headless.engines import make_engine, mujoco_native
+    from scan2sim.headless.log import Header
+    from scan2sim.headless.log_process import LogProcess
+    from scan2sim.headless.scene import Physics
+    from scan2sim.headless.source import open_source
+
+    if mujoco_native.fork_advice() is None:
+        pytest.skip("no C compiler: the fork advice is not built")
+    src = open_source(SDF, "mujoco", "mm-g", allow_outside_paths=True)
+    e = make_engine(src, Scene("flat"), Physics())
+    try:
+        # A page wholly inside d's buffer: between two of its arrays.
+        d = e.d
+        inside = (d.qpos.ctypes.data // 4096 + 1) * 4096
+        assert inside + 4096 <= d.xquat.ctypes.data + d.xquat.nbytes
+        header = Header(e.name, e.timestep, src.name, e.dof_names, e.link_names, {"kind": "x"}, {"kind": "flat"}, {},
+                        "x", e.total_mass)
+        log = LogProcess(tmp_path / "run.h5", header, 100, engine=e, block=100)
+        try:
+            assert _mapped(os.getpid(), inside) and not _mapped(log.pid, inside)
+            pid = os.fork()
+            if pid == 0:
+                os._exit(0 if np.isfinite(np.frombuffer(e.d.qpos.tobytes())).all() and _mapped(os.getpid(), inside)
+                         else 1)
+            _, status = os.waitpid(pid, 0)
+            assert os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0
+        finally:
+            log.close()
     finally:
         e.close()
         src.close()

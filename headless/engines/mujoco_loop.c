@@ -8,6 +8,8 @@
    MuJoCo's version). Results are bit-identical to the Python loop
    (tests/test_headless_paths.py). */
 
+#define _DEFAULT_SOURCE /* madvise's MADV_DONTFORK, sysconf: not in strict C11 */
+
 #include <stdint.h>
 #include <string.h>
 #include <sys/mman.h>
