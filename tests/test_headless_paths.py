@@ -164,8 +164,11 @@ def test_mujoco_c_step_loop_equals_the_python_loop(monkeypatch):
             e.close()
             src.close()
 
-    a, ta, pa, sa = record(True)
-    b, tb, pb, sb = record(False)
+    try:
+        a, ta, pa, sa = record(True)
+        b, tb, pb, sb = record(False)
+    finally:
+        mujoco_native._loaded.clear()  # not the Python loop's "no C" for the tests after this one
     assert ta == tb and pa == pb == 0
     for key in a:
         np.testing.assert_array_equal(a[key], b[key], err_msg=key)
