@@ -225,6 +225,7 @@ def test_log_process_is_forked_without_the_simulation_data(tmp_path):
     """The log process never reads the simulation's MjData, so it is forked without its
     buffers (no copy-on-write for the run's next steps); the parent's memory forks as
     usual again after, so that a later fork can read it."""
+    import ctypes
     import os
     from scan2sim.headless.engines import make_engine, mujoco_native
     from scan2sim.headless.log import Header
@@ -248,8 +249,8 @@ def test_log_process_is_forked_without_the_simulation_data(tmp_path):
             assert _mapped(os.getpid(), inside) and not _mapped(log.pid, inside)
             pid = os.fork()
             if pid == 0:
-                os._exit(0 if np.isfinite(np.frombuffer(e.d.qpos.tobytes())).all() and _mapped(os.getpid(), inside)
-                         else 1)
+                ctypes.string_at(inside, 4096)  # a page missing from this child would kill it here
+                os._exit(0 if _mapped(os.getpid(), inside) else 1)
             _, status = os.waitpid(pid, 0)
             assert os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0
         finally:

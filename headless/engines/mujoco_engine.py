@@ -36,6 +36,8 @@ left out of the per-link forces."""
 CONTACT_FIELDS = 1 | 2 | 16 | 32 | 64
 """Contact sensor fields (mjtConDataField bits): found, force, pos, normal, tangent."""
 SLOT = 1 + 3 + 3 + 3 + 3
+POSES = ("xpos", "xquat", "xipos", "xaxis")
+"""The raw arrays of body poses the step loop copies (not under RK4: MuJoCoEngine._poses_in_loop)."""
 
 
 class MuJoCoEngine(Engine):
@@ -142,8 +144,8 @@ class MuJoCoEngine(Engine):
         self._row[self._body] = np.arange(len(self._body))
         fly = [b for n, b in bodies.items() if n and not n.startswith("scan2sim_")]
         self._fly_bodies = np.array(fly, dtype=int)
-        self.total_mass = float(m.body_mass[self._fly_bodies].sum() / self.u.mass)
         w = m.body_mass[self._fly_bodies]
+        self.total_mass = float(w.sum() / self.u.mass)
         self._fly_share = np.zeros(m.nbody)
         self._fly_share[self._fly_bodies] = w / max(w.sum(), 1e-300)
         self._ball_jnt = None
@@ -476,7 +478,7 @@ class MuJoCoEngine(Engine):
         full = np.ascontiguousarray(full)
         arrays = [raw[k] for k in ("qpos", "qvel", "sens", "geom", "act")]
         joints = self._ball_joints()
-        poses = [raw[k] for k in ("xpos", "xquat", "xipos")] if "xpos" in raw else []
+        poses = [raw[k] for k in POSES[:3]] if "xpos" in raw else []
         assert all(a.flags.c_contiguous for a in arrays + poses)
         pose_args = [a.ctypes.data for a in poses] + [joints.ctypes.data, len(joints), raw["xaxis"].ctypes.data] \
             if poses else [None, None, None, None, 0, None]
@@ -542,8 +544,9 @@ class MuJoCoEngine(Engine):
         com = roots.mean(axis=1) if len(self._free_qadr) else np.zeros((n, 3))
         return Steps(raw["time"], q, qd, empty, roots, empty, empty, empty, empty, com)
 
-    def _raw(self, n):
-        raw = {k: np.zeros((n, *shape), dtype) for k, (shape, dtype) in self.raw_layout().items()}
+    def _raw(self, n, poses: bool = True):
+        raw = {k: np.zeros((n, *shape), dtype) for k, (shape, dtype) in self.raw_layout().items()
+               if poses or k not in POSES}
         raw["applied"] = self._qfrc_applied[self._vadr].copy()
         return raw
 
@@ -596,9 +599,7 @@ class MuJoCoEngine(Engine):
         return self._com()
 
     def observe(self) -> Observation:
-        raw = self._raw(1)
-        for k in ("xpos", "xquat", "xipos", "xaxis"):  # d's are the last step's start: computed afresh
-            raw.pop(k, None)
+        raw = self._raw(1, poses=False)  # d's poses are the last step's start: computed afresh
         raw["qpos"][0], raw["qvel"][0], raw["sens"][0], raw["act"][0] = self._qpos, self._qvel, self._sens, \
             self._qfrc_actuator
         g = self.d.contact.geom
@@ -606,23 +607,21 @@ class MuJoCoEngine(Engine):
         raw["time"] = np.array([self.time])
         return self.decode(raw).row(0)
 
-    def _kinematics(self, qpos, qvel, raw=None):
+    def _kinematics(self, raw):
         """Link poses, centre of mass and the ball's angular velocity at each recorded state:
-        the step loop's copies where it made them (raw's xpos, ...), else MuJoCo's own
+        the step loop's copies where it made them (raw's POSES), else MuJoCo's own
         kinematics of each state on a scratch MjData."""
         m, u = self.m, self.u
         joints = self._ball_joints()
-        if raw is not None and "xpos" in raw:
-            xpos, xquat, xipos, axes = raw["xpos"], raw["xquat"], raw["xipos"], raw["xaxis"]
-        else:
-            xpos, xquat, xipos, axes = self._kinematics_of(qpos, joints)
+        xpos, xquat, xipos, axes = (raw[k] for k in POSES) if "xpos" in raw else \
+            self._kinematics_of(raw["qpos"], joints)
         body = self._body
         # The fly's centre of mass: every body's weighted by its share of the fly's mass
         # (zero for the rest), one matrix product per state.
         com = xipos.transpose(0, 2, 1) @ self._fly_share
         # The ball's three hinges sit in one body on the world: its angular velocity is the
         # sum of their world axes times their rates.
-        spin = (qvel[:, None, m.jnt_dofadr[joints]] @ axes)[:, 0] if len(joints) else None
+        spin = (raw["qvel"][:, None, m.jnt_dofadr[joints]] @ axes)[:, 0] if len(joints) else None
         return xpos.take(body, axis=1) / u.length, xquat.take(body, axis=1), com / u.length, spin
 
     def _kinematics_of(self, qpos, joints):
@@ -706,7 +705,7 @@ class MuJoCoEngine(Engine):
         # A welded joint's torque is carried inside the rigid body MuJoCo made of it: not computed.
         tau = np.full(q.shape, np.nan)
         tau[:, self._live] = (raw["applied"] + raw["act"][:, self._vadr]) / self._force_scale[self._live]
-        pos, quat, com, ball = self._kinematics(raw["qpos"], raw["qvel"], raw)
+        pos, quat, com, ball = self._kinematics(raw)
         normal, friction, point = self._contacts(raw["sens"], raw["geom"], nl)
         steps = Steps(raw["time"], q, qd, tau, pos, quat, normal, friction, point, com)
         if self._ball_jnt is not None:
